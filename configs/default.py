@@ -48,20 +48,76 @@ def get_config() -> ml_collections.ConfigDict:
 
     # --- objective and sweep (DESIGN 4-5) -------------------------------------------
     # [trainer section: owned by the trainer; other objectives add their fields here]
+    config.objective = "beta_vae"  # objectives.OBJECTIVES
+    # The model axis M is betas x seed ids, beta-major: model m = (betas[m // num_seeds],
+    # seed id m % num_seeds). Models with the same seed id share init and data order.
+    config.betas = (1.0,)
+    config.num_seeds = 1  # seed ids 0 .. num_seeds-1
+    # Gaussian decoder noise in normalised joint units: 0.01 of theta1 ~ 14 mm at the pen.
+    # It sets what beta means: rec = sum (x - x_hat)^2 / (2 sigma^2) (objectives.py).
+    config.rec_sigma = 0.01
 
     # --- training ---------------------------------------------------------------------
     # [trainer section]
+    model.conv_impl = "matmul"  # "matmul": patches + einsum | "lax": lax.conv as nn.Conv
+    config.dtype = "float32"  # compute dtype, "float32" | "bfloat16"; params stay float32
+    # Adam at a constant rate: nothing depends on num_epochs, so a finished run can be
+    # extended and equals a run made longer from the start.
+    config.learning_rate = 1e-3
+    config.batch_size = 128  # per model; each epoch drops its last incomplete batch
+    config.num_epochs = 100
+    config.steps_per_chunk = 500  # K steps per jitted lax.scan call; results do not depend on it
+    config.log_every_chunks = 1  # a log line and one metrics.jsonl row per model
+    config.checkpoint_every_chunks = 100  # and always at the end of the run
+    config.keep = 3  # checkpoints kept in workdir/checkpoints
+    config.mig_every_epochs = 10  # MIG of the encoder mean while training; 0 = never
+    config.mig_num_samples = 10000  # fixed random subset of the full grid
 
     # --- evaluation (DESIGN 6) ----------------------------------------------------------
     config.eval = ml_collections.ConfigDict()
     # [evaluation section]
+    ev = config.eval
+    ev.seed = 0  # evaluation key: test-task subset, decoding noise (same for every model)
+    ev.num_test_tasks = 1000  # ISO 9283 tasks, a seeded subset of the test split; 0 = all
+    ev.num_rec_tasks = 0  # reconstruction-metric tasks from the test split; 0 = all
+    ev.num_decodings = 100  # n decodings per task, z ~ q(z|x) (ISO 9283 executions)
+    ev.decode_batch = 8192  # decoder rows per model per jitted chunk; bounds memory
+    ev.disentanglement = True  # run the metrics suite (MIG, DCI, ...) on the full grid
+    # Sample sizes passed to metrics.compute_all; 0 keeps the metric's own default
+    # (disentanglement_lib's: 10,000 train / 5,000 test points).
+    ev.metric_num_train = 0
+    ev.metric_num_test = 0
+    ev.replay = False  # MJX-replay the decoded mean paths of the ISO tasks (replay.py)
+    ev.figures = True  # write Figures 5-9 to workdir/figures/
+    ev.figure_all_models = False  # Figures 7-9 for every model, else the first seed per beta
+    ev.figure_tasks_per_shape = 3  # Fig. 7 test tasks drawn per shape
+    ev.traversal_range = (-2.5, 2.5)  # Fig. 8: each code swept over this interval
+    ev.traversal_steps = 9  # Fig. 8 columns
+    ev.traversal_factors = (3, 5, 0, 16, 16)  # Fig. 8 reference task's factor classes
+    ev.inactive_kl = 0.01  # nats: a code whose mean KL over test tasks is below is inactive
 
     # --- disentanglement metrics -------------------------------------------------------
     config.metrics = ml_collections.ConfigDict()
     # [metrics section]
 
     # --- MJX replay (DESIGN 7) ----------------------------------------------------------
-    config.replay = ml_collections.ConfigDict()
+    config.replay = replay = ml_collections.ConfigDict()
     # [replay section]
+    replay.model_path = "assets/scara.xml"  # MJCF, relative to the repository root
+    replay.num_tasks = 0  # dataset tasks to replay; 0 = all, K = K spread over the factors
+    replay.chunk_size = 8192  # tasks per jitted call (65536 on a GPU); bounds memory
+    replay.substeps = 10  # K physics steps per waypoint segment
+    replay.timestep = 0.002  # s per physics step: a segment lasts substeps * timestep
+    # Position-servo gains per joint (theta1, theta2, d3, theta4), N m/rad or N/m, and
+    # N m s/rad or N s/m; they replace the values in the MJCF (kept equal by a test).
+    replay.kp = (12000.0, 4000.0, 16000.0, 70.0)
+    replay.kv = (320.0, 100.0, 400.0, 2.0)
+    replay.velocity_lead = True  # add ((kv + damping)/kp) * qdot_ref to the command
+    # A segment whose joint speed exceeds this is flagged discontinuous (rad/s, m/s):
+    # ~4x the dataset's peak joint speed, below a T6-class arm's rated speeds.
+    replay.max_joint_speed = (3.0, 3.0, 0.5, 6.0)
+    replay.figure_tasks_per_shape = 3  # tasks per shape in figures/replay_paths.png
+    replay.render_fps = 25  # frames/s of a rendered replay GIF (subsampled from the physics)
+    replay.render_size = (480, 360)  # width, height in pixels
 
     return config

@@ -1,0 +1,31 @@
+"""A run of a few seconds for the tests: 32 tasks of 16 waypoints, a 2-layer model.
+
+    python -m dvae_jax.main --config=configs/tiny.py --workdir=/tmp/dvae_tiny
+
+24 train tasks / batch 8 = 3 steps per epoch; chunks of 2 steps, so chunks cross epoch
+boundaries and a 3-epoch run ends on a partial chunk (both paths are tested).
+"""
+
+from configs import default
+
+
+def get_config():
+    config = default.get_config()
+    config.data.num_points = 16
+    config.data.shapes = ("circle", "square")
+    config.data.scales = (0.5, 1.0)
+    config.data.num_orientations = 2
+    config.data.num_positions = 2
+    config.data.test_fraction = 0.25
+    config.model.latent_dim = 4
+    config.model.channels = (8, 16)
+    config.model.hidden_dim = 32
+    config.betas = (1.0, 5.0, 10.0)
+    config.learning_rate = 3e-3
+    config.batch_size = 8
+    config.num_epochs = 3
+    config.steps_per_chunk = 2
+    config.checkpoint_every_chunks = 1
+    config.mig_every_epochs = 0
+    config.mig_num_samples = 32
+    return config

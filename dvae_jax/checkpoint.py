@@ -1,0 +1,104 @@
+"""Orbax checkpoints of the stacked train states in ``workdir/checkpoints``.
+
+Each checkpoint (named by the optimiser step) holds two items:
+
+- ``state``: the TrainState pytree with the model axis M in front of every leaf
+  (step, params, Adam moments and count, injected learning rate). No PRNG key: every key
+  is re-derived from ``config.seed``, the seed id and the step (train.py).
+- ``meta``: JSON with the models table and the fields a resumed run must share with the
+  run that wrote it (:func:`fingerprint`).
+
+Only API present in orbax-checkpoint 0.12.4 and 0.12.13 is used (CheckpointManager,
+CheckpointManagerOptions, args.Composite/StandardSave/StandardRestore/JsonSave/JsonRestore).
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import orbax.checkpoint as ocp
+
+from dvae_jax.errors import ConfigError
+
+
+def fingerprint(config, models: list[dict]) -> dict:
+    """What must not change between the run that saved and the run that resumes."""
+    return {
+        "models": models,
+        "seed": int(config.seed),
+        "objective": str(config.objective),
+        "batch_size": int(config.batch_size),
+        # conv_impl only changes how the same parameters are computed with.
+        "model": {k: v for k, v in config.model.to_dict().items() if k != "conv_impl"},
+        "data": config.data.to_dict(),
+        "robot": config.robot.to_dict(),
+    }
+
+
+def _jsonable(x):
+    """Tuples become lists, as they would after a JSON round trip."""
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def manager(workdir: str, keep: int) -> ocp.CheckpointManager:
+    """The run's CheckpointManager; keeps the ``keep`` most recent checkpoints."""
+    options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
+    return ocp.CheckpointManager(
+        os.path.abspath(os.path.join(workdir, "checkpoints")), options=options
+    )
+
+
+def save(mngr: ocp.CheckpointManager, step: int, states, meta: dict) -> None:
+    """Saves ``states`` at ``step`` (asynchronously; :func:`close` waits).
+
+    The states are copied to host first, so the caller may donate the device buffers to
+    the next chunk as soon as this returns.
+    """
+    host = jax.device_get(states)
+    mngr.save(
+        int(step),
+        args=ocp.args.Composite(
+            state=ocp.args.StandardSave(host), meta=ocp.args.JsonSave(_jsonable(meta))
+        ),
+    )
+
+
+def restore(mngr: ocp.CheckpointManager, abstract_states, meta: dict, step: int | None = None):
+    """Restores the latest (or given) checkpoint onto the shardings of ``abstract_states``.
+
+    Args:
+      mngr: from :func:`manager`.
+      abstract_states: pytree of jax.ShapeDtypeStruct (with sharding), M in front.
+      meta: this run's :func:`fingerprint`; a saved one that differs raises ConfigError.
+      step: which checkpoint; None for the latest.
+
+    Returns:
+      (states, step), or (None, 0) if there is no checkpoint.
+    """
+    step = mngr.latest_step() if step is None else step
+    if step is None:
+        return None, 0
+    saved = mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    want = _jsonable(meta)
+    if saved != want:
+        diff = sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
+        raise ConfigError(
+            f"The checkpoint in {mngr.directory} (step {step}) was written with different "
+            f"{', '.join(diff)}; resuming would mix two runs. Use a new --workdir, or the "
+            f"old values (see {os.path.dirname(str(mngr.directory))}/config.json)."
+        )
+    out = mngr.restore(
+        step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_states))
+    )
+    return out["state"], int(step)
+
+
+def close(mngr: ocp.CheckpointManager) -> None:
+    """Waits for pending saves, then releases the manager."""
+    mngr.wait_until_finished()
+    mngr.close()

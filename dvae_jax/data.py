@@ -1,0 +1,443 @@
+"""The dSprites-like robot dataset (DESIGN 3): factor grid, canvas transform, build, split.
+
+Factors (K = 5), in row-major order as dSprites, so index <-> factors is arithmetic:
+
+    index = (((shape * n_scale + scale) * n_orient + orient) * n_pos + pos_x) * n_pos + pos_y
+
+| factor      | class k means                          | value unit   |
+|-------------|----------------------------------------|--------------|
+| shape       | ``config.data.shapes[k]``              | index        |
+| scale       | ``config.data.scales[k]``              | 1            |
+| orientation | ``k * 360 / num_orientations``         | deg          |
+| pos_x/pos_y | ``linspace(-r, r, num_positions)[k]``  | canvas units |
+
+Canvas transform, with dSprites' factor meaning (scale resizes about the shape's centre,
+position moves it):
+
+    p_canvas = pos + scale * R(orientation) @ p_shape,   R counter-clockwise
+    p_robot  = (p_canvas / canvas_units_per_m + offset_xy,  offset_z)      (m)
+
+The paper's eq. 5 written literally divides by s in homogeneous coordinates, i.e. scales
+the translated point, which would also move the shape's centre with scale (scale and
+position coupled); we keep them independent, as the factor definitions require.
+
+Joints come from ``robot.ik_path`` (elbow branch theta2 > 0, yaw ``pen_yaw_deg``, theta1
+and theta4 unwrapped along time) and are normalised to [-1, 1] by the joint limits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dvae_jax import robot as robot_lib
+from dvae_jax import shapes
+
+FACTOR_NAMES = ("shape", "scale", "orientation", "pos_x", "pos_y")
+FACTOR_UNITS = ("index", "1", "deg", "canvas units", "canvas units")
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskGrid:
+    """``config.data`` as a hashable value (a static jit argument). Units as in the config."""
+
+    shapes: tuple[str, ...]
+    scales: tuple[float, ...]
+    num_orientations: int
+    num_positions: int
+    position_range: float
+    num_points: int
+    shape_radius: float
+    star_inner_ratio: float
+    canvas_units_per_m: float
+    canvas_offset_m: tuple[float, float, float]
+    canvas_half_width: float
+    pen_yaw_deg: float
+
+    @classmethod
+    def from_config(cls, cfg) -> TaskGrid:
+        """Checks ``config.data`` and converts it; raises ValueError on a bad field."""
+        if isinstance(cfg, TaskGrid):
+            return cfg
+        shapes.check_shape_names(cfg.shapes)
+        grid = cls(
+            shapes=tuple(str(s) for s in cfg.shapes),
+            scales=tuple(float(s) for s in cfg.scales),
+            num_orientations=int(cfg.num_orientations),
+            num_positions=int(cfg.num_positions),
+            position_range=float(cfg.position_range),
+            num_points=int(cfg.num_points),
+            shape_radius=float(cfg.shape_radius),
+            star_inner_ratio=float(cfg.star_inner_ratio),
+            canvas_units_per_m=float(cfg.canvas_units_per_m),
+            canvas_offset_m=tuple(float(v) for v in cfg.canvas_offset_m),
+            canvas_half_width=float(cfg.canvas_half_width),
+            pen_yaw_deg=float(cfg.pen_yaw_deg),
+        )
+        problems = []
+        if grid.num_points < 2:
+            problems.append(f"num_points = {grid.num_points} < 2")
+        for name, n in zip(FACTOR_NAMES, grid.sizes, strict=True):
+            if n < 1:
+                problems.append(f"factor {name} has {n} values (needs >= 1)")
+        if any(s <= 0.0 for s in grid.scales):
+            problems.append(f"scales must be > 0 (got {grid.scales})")
+        if grid.shape_radius <= 0.0 or grid.canvas_units_per_m <= 0.0:
+            problems.append("shape_radius and canvas_units_per_m must be > 0")
+        if not 0.0 < grid.star_inner_ratio < 1.0:
+            problems.append(f"star_inner_ratio = {grid.star_inner_ratio} not in (0, 1)")
+        if len(grid.canvas_offset_m) != 3:
+            problems.append(f"canvas_offset_m needs 3 values (x, y, z), got {cfg.canvas_offset_m}")
+        if grid.num_tasks >= 2**31:
+            problems.append(f"{grid.num_tasks} tasks do not fit int32 indices")
+        if problems:
+            raise ValueError("Bad config.data: " + "; ".join(problems) + ".")
+        return grid
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        n = self.num_positions
+        return (len(self.shapes), len(self.scales), self.num_orientations, n, n)
+
+    @property
+    def num_tasks(self) -> int:
+        return math.prod(self.sizes)
+
+    def value_tables(self) -> tuple[np.ndarray, ...]:
+        """Per factor, the value of each class (float64; units in FACTOR_UNITS)."""
+        if self.num_positions == 1:  # linspace would put a single position at -r
+            pos = np.zeros(1)
+        else:
+            pos = np.linspace(-self.position_range, self.position_range, self.num_positions)
+        return (
+            np.arange(len(self.shapes), dtype=np.float64),
+            np.asarray(self.scales, dtype=np.float64),
+            np.arange(self.num_orientations) * (360.0 / self.num_orientations),
+            pos,
+            pos.copy(),
+        )
+
+    def outlines(self) -> np.ndarray:
+        """[S, T, 2] float64 outlines at scale 1, canvas units (see ``shapes``)."""
+        return shapes.outlines(
+            self.shapes, self.num_points, self.shape_radius, self.star_inner_ratio
+        )
+
+
+@flax.struct.dataclass
+class Dataset:
+    """All tasks of the grid, in index order.
+
+    Attributes:
+      joints: [N, T, J] float32, normalised to [-1, 1] by the joint limits.
+      factors: [N, K] int32 factor classes; row n is ``index_to_factors(n)``.
+    """
+
+    joints: jax.Array
+    factors: jax.Array
+
+
+def _as_grid(data_cfg) -> TaskGrid:
+    return TaskGrid.from_config(data_cfg)
+
+
+def _as_robot(robot) -> robot_lib.Scara:
+    return robot if isinstance(robot, robot_lib.Scara) else robot_lib.Scara.from_config(robot)
+
+
+def factor_sizes(data_cfg) -> tuple[int, ...]:
+    """Number of classes per factor, in FACTOR_NAMES order, e.g. (4, 6, 40, 32, 32)."""
+    return _as_grid(data_cfg).sizes
+
+
+def _strides(sizes) -> tuple[int, ...]:
+    return tuple(math.prod(sizes[i + 1 :]) for i in range(len(sizes)))
+
+
+def index_to_factors(idx, sizes):
+    """Task index -> factor classes, row-major: [N] int -> [N, K] int32."""
+    idx = jnp.asarray(idx, jnp.int32)
+    cols = [(idx // s) % n for s, n in zip(_strides(sizes), sizes, strict=True)]
+    return jnp.stack(cols, axis=-1).astype(jnp.int32)
+
+
+def factors_to_index(factors, sizes):
+    """Factor classes -> task index, row-major: [N, K] int -> [N] int32."""
+    factors = jnp.asarray(factors, jnp.int32)
+    return jnp.sum(factors * jnp.asarray(_strides(sizes), jnp.int32), axis=-1)
+
+
+def factor_values(classes, data_cfg):
+    """Factor classes -> values: [N, K] int -> [N, K] float (shape index, scale, deg, units)."""
+    tables = _as_grid(data_cfg).value_tables()
+    classes = jnp.asarray(classes)
+    cols = [jnp.asarray(t, jnp.float32)[classes[..., i]] for i, t in enumerate(tables)]
+    return jnp.stack(cols, axis=-1)
+
+
+def canvas_transform(points, scale, orientation, pos):
+    """``pos + scale R(orientation) points``.
+
+    Args:
+      points: [..., T, 2] outline at scale 1, canvas units.
+      scale: [...] factor; orientation: [...] rad, counter-clockwise; pos: [..., 2] units.
+
+    Returns:
+      [..., T, 2] canvas points.
+    """
+    c, s = jnp.cos(orientation)[..., None], jnp.sin(orientation)[..., None]
+    x, y = points[..., 0], points[..., 1]
+    rotated = jnp.stack([c * x - s * y, s * x + c * y], axis=-1)
+    return pos[..., None, :] + jnp.asarray(scale)[..., None, None] * rotated
+
+
+def canvas_to_robot(p_canvas, data_cfg):
+    """Canvas points to pen-tip targets in the robot base frame: [..., 2] -> [..., 3] m."""
+    grid = _as_grid(data_cfg)
+    p_canvas = jnp.asarray(p_canvas)
+    off = jnp.asarray(grid.canvas_offset_m, p_canvas.dtype)
+    xy = p_canvas / grid.canvas_units_per_m + off[:2]
+    return jnp.concatenate([xy, jnp.broadcast_to(off[2], xy[..., :1].shape)], axis=-1)
+
+
+def robot_to_canvas(xyz, data_cfg):
+    """Inverse of ``canvas_to_robot`` in x, y (z dropped): [..., 3] m -> [..., 2] units."""
+    grid = _as_grid(data_cfg)
+    xyz = jnp.asarray(xyz)
+    off = jnp.asarray(grid.canvas_offset_m[:2], xyz.dtype)
+    return (xyz[..., :2] - off) * grid.canvas_units_per_m
+
+
+def _canvas_path(grid: TaskGrid, factors):
+    """One task's canvas path: [K] int32 -> [T, 2] canvas units (traced constants inside)."""
+    dtype = jnp.result_type(float)
+    tabs = [jnp.asarray(t, dtype) for t in grid.value_tables()]
+    outline = jnp.asarray(grid.outlines(), dtype)[factors[0]]
+    pos = jnp.stack([tabs[3][factors[3]], tabs[4][factors[4]]])
+    angle = jnp.deg2rad(tabs[2][factors[2]])
+    return canvas_transform(outline, tabs[1][factors[1]], angle, pos)
+
+
+def canvas_paths(factors, data_cfg):
+    """Commanded paths on the canvas: [N, K] int -> [N, T, 2] canvas units."""
+    grid = _as_grid(data_cfg)
+    return jax.vmap(functools.partial(_canvas_path, grid))(jnp.asarray(factors, jnp.int32))
+
+
+def task_paths(factors, data_cfg):
+    """Commanded pen-tip paths: [N, K] int -> [N, T, 3] m in the robot base frame."""
+    return canvas_to_robot(canvas_paths(factors, data_cfg), data_cfg)
+
+
+def joints_to_paths(joints, robot):
+    """Pen-tip paths by FK of normalised joints: [..., T, J] in [-1, 1] -> [..., T, 3] m."""
+    robot = _as_robot(robot)
+    return robot_lib.fk(robot_lib.denormalize(joints, robot), robot)
+
+
+def _task_joints(grid: TaskGrid, robot: robot_lib.Scara, factors):
+    """One task: [K] int32 -> (q [T, J] physical rad/m, reachable [T] bool)."""
+    xyz = canvas_to_robot(_canvas_path(grid, factors), grid)
+    return robot_lib.ik_path(xyz, math.radians(grid.pen_yaw_deg), robot)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _build(grid: TaskGrid, robot: robot_lib.Scara):
+    factors = index_to_factors(jnp.arange(grid.num_tasks, dtype=jnp.int32), grid.sizes)
+    q, reachable = jax.vmap(functools.partial(_task_joints, grid, robot))(factors)
+    ok = reachable.all(axis=-1) & robot_lib.within_limits(q, robot).all(axis=(-2, -1))
+    joints = robot_lib.normalize(q, robot).astype(jnp.float32)
+    return Dataset(joints=joints, factors=factors), jnp.sum(~ok)
+
+
+def build_dataset(data_cfg, robot, check: bool = True) -> Dataset:
+    """Every task of the grid, in one jitted, vmapped call on the default device.
+
+    Args:
+      data_cfg: ``config.data`` (or a TaskGrid).
+      robot: a ``robot.Scara`` (or ``config.robot``).
+      check: if True, a grid with any unreachable or out-of-limits task raises the
+        detailed ValueError of :func:`validate` (feasibility is counted in the same pass,
+        so a feasible grid costs one device-to-host scalar).
+
+    Returns:
+      Dataset with joints [N, T, J] float32 in [-1, 1] and factors [N, K] int32.
+    """
+    grid, robot = _as_grid(data_cfg), _as_robot(robot)
+    dataset, num_bad = _build(grid, robot)
+    if check and int(num_bad) > 0:
+        validate(grid, robot)  # raises with counts and factor values
+        raise ValueError(f"{int(num_bad)} tasks are infeasible, but validate() found none.")
+    return dataset
+
+
+def split_indices(num_tasks: int, test_fraction: float, split_seed: int):
+    """Deterministic train/test split of task indices.
+
+    A threefry permutation of ``range(num_tasks)`` from ``jax.random.key(split_seed)``,
+    computed on the CPU device so it does not depend on the accelerator; the first
+    ``round(test_fraction * num_tasks)`` indices are the test set.
+
+    Returns:
+      (train_idx, test_idx): sorted, disjoint int32 NumPy arrays covering range(num_tasks).
+    """
+    if not 0.0 <= test_fraction < 1.0:
+        raise ValueError(f"test_fraction must be in [0, 1), got {test_fraction}.")
+    num_test = int(round(test_fraction * num_tasks))
+    with jax.default_device(jax.devices("cpu")[0]):
+        key = jax.random.key(split_seed, impl="threefry2x32")
+        perm = np.asarray(jax.random.permutation(key, num_tasks)).astype(np.int32)
+    return np.sort(perm[num_test:]), np.sort(perm[:num_test])
+
+
+# --- validation ------------------------------------------------------------------------
+# Per task, the categories it fails: any, unreachable, then each joint's limits.
+_CATEGORIES = ("any", "unreachable") + robot_lib.JOINT_NAMES
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _check_chunk(grid: TaskGrid, robot: robot_lib.Scara, chunk: int, start):
+    """Feasibility of tasks [start, start + chunk): per-factor failure counts and extrema."""
+    idx = start + jnp.arange(chunk, dtype=jnp.int32)
+    valid = idx < grid.num_tasks
+    factors = index_to_factors(jnp.minimum(idx, grid.num_tasks - 1), grid.sizes)
+    p = jax.vmap(functools.partial(_canvas_path, grid))(factors)
+    xyz = canvas_to_robot(p, grid)
+    q, reachable = robot_lib.ik_path(xyz, math.radians(grid.pen_yaw_deg), robot)
+    lim = robot.limits_array(q.dtype)
+    qmin, qmax = q.min(axis=1), q.max(axis=1)
+    fails = jnp.concatenate(
+        [~reachable.all(axis=-1)[:, None], (qmin < lim[:, 0]) | (qmax > lim[:, 1])], axis=1
+    )
+    fails = jnp.concatenate([fails.any(axis=1, keepdims=True), fails], axis=1) & valid[:, None]
+    counts = fails.T.astype(jnp.int32)  # [categories, chunk]
+    hists = tuple(
+        jnp.zeros((len(_CATEGORIES), n), jnp.int32).at[:, factors[:, i]].add(counts)
+        for i, n in enumerate(grid.sizes)
+    )
+    radius = jnp.linalg.norm(xyz[..., :2], axis=-1)  # [chunk, T] m
+    inf = jnp.asarray(jnp.inf, q.dtype)
+    stats = {
+        "qmin": jnp.where(valid[:, None], qmin, inf).min(axis=0),
+        "qmax": jnp.where(valid[:, None], qmax, -inf).max(axis=0),
+        "margin": jnp.where(valid, robot_lib.singularity_margin(q).min(axis=-1), inf).min(),
+        "rmin": jnp.where(valid[:, None], radius, inf).min(),
+        "rmax": jnp.where(valid[:, None], radius, -inf).max(),
+        "off_canvas": jnp.sum(
+            valid & (jnp.abs(p) > grid.canvas_half_width * (1.0 + 1e-6)).any(axis=(-2, -1))
+        ),
+    }
+    return hists, stats
+
+
+def _fmt_joint(j: int, v: float) -> str:
+    return f"{v:.4f} m" if robot_lib.JOINT_UNITS[j] == "m" else f"{math.degrees(v):.1f}°"
+
+
+def _fmt_factor_set(grid: TaskGrid, i: int, hist_row: np.ndarray) -> str:
+    hit = np.flatnonzero(hist_row)
+    if len(hit) == len(hist_row):
+        return f"{FACTOR_NAMES[i]}: all {len(hit)} values"
+    if i == 0:
+        names = [grid.shapes[k] for k in hit]
+    else:
+        names = [f"{grid.value_tables()[i][k]:.4g}" for k in hit]
+    if len(names) > 10:
+        names = [*names[:10], f"... ({len(names)} values)"]
+    return f"{FACTOR_NAMES[i]} ∈ {{{', '.join(names)}}}"
+
+
+def _infeasibility_message(grid, robot, hists, summary) -> str:
+    n, total = summary["num_infeasible"], summary["num_tasks"]
+    lines = [f"{n} of {total} tasks are infeasible for the robot (checked before any training):"]
+    lim = robot.limits
+    for c, cat in enumerate(_CATEGORIES[1:], start=1):
+        count = int(hists[0][c].sum())
+        if count == 0:
+            continue
+        if cat == "unreachable":
+            what = (
+                f"{count} tasks leave the workspace (pen distance from the base spans "
+                f"[{summary['pen_radius_m'][0]:.3f}, {summary['pen_radius_m'][1]:.3f}] m; "
+                f"reachable is [{abs(robot.a1 - robot.a2):.3f}, {robot.a1 + robot.a2:.3f}] m)"
+            )
+        else:
+            j = c - 2
+            lo, hi = summary["joint_min"][j], summary["joint_max"][j]
+            ext = []
+            if lo < lim[j][0]:
+                ext.append(f"{cat} reaches {_fmt_joint(j, lo)} < {_fmt_joint(j, lim[j][0])}")
+            if hi > lim[j][1]:
+                ext.append(f"{cat} reaches {_fmt_joint(j, hi)} > {_fmt_joint(j, lim[j][1])}")
+            what = f"{count} tasks are out of joint limits ({'; '.join(ext)})"
+        names = ", ".join(_fmt_factor_set(grid, i, hists[i][c]) for i in range(len(hists)))
+        lines.append(f"  - {what}: {names}")
+    lines.append(
+        "Change config.data (scales, position_range, canvas_offset_m, ...) or config.robot."
+    )
+    return "\n".join(lines)
+
+
+def validate(data_cfg, robot, chunk_size: int = 65536, raise_on_error: bool = True) -> dict:
+    """Reachability and joint limits of every task, chunk by chunk on the default device.
+
+    Args:
+      data_cfg: ``config.data`` (or a TaskGrid); its sanity is checked first.
+      robot: a ``robot.Scara`` (or ``config.robot``).
+      chunk_size: tasks per jitted call (bounds device memory; one compile).
+      raise_on_error: raise ValueError naming the offending factor values if any task is
+        unreachable or leaves the joint limits (after unwrapping).
+
+    Returns:
+      summary (JSON-able): num_tasks, num_points, joint_min/joint_max [J] (rad, m; over all
+      points, IK clipped where unreachable), min_singularity_margin_deg, pen_radius_m
+      (min, max distance from the base), off_canvas_tasks, num_infeasible, and text lines.
+    """
+    grid, robot = _as_grid(data_cfg), _as_robot(robot)
+    chunk = min(chunk_size, grid.num_tasks)
+    hists = [np.zeros((len(_CATEGORIES), n), np.int64) for n in grid.sizes]
+    acc = None
+    for start in range(0, grid.num_tasks, chunk):
+        h, s = jax.device_get(_check_chunk(grid, robot, chunk, jnp.int32(start)))
+        hists = [a + b for a, b in zip(hists, h, strict=True)]
+        if acc is None:
+            acc = s
+            continue
+        for k, op in (("qmin", np.minimum), ("margin", np.minimum), ("rmin", np.minimum)):
+            acc[k] = op(acc[k], s[k])
+        acc["qmax"], acc["rmax"] = np.maximum(acc["qmax"], s["qmax"]), max(acc["rmax"], s["rmax"])
+        acc["off_canvas"] = acc["off_canvas"] + s["off_canvas"]
+    summary = {
+        "num_tasks": grid.num_tasks,
+        "num_points": grid.num_points,
+        "joint_min": [float(v) for v in acc["qmin"]],
+        "joint_max": [float(v) for v in acc["qmax"]],
+        "min_singularity_margin_deg": math.degrees(float(acc["margin"])),
+        "pen_radius_m": [float(acc["rmin"]), float(acc["rmax"])],
+        "off_canvas_tasks": int(acc["off_canvas"]),
+        "num_infeasible": int(hists[0][0].sum()),
+    }
+    lo, hi = summary["joint_min"], summary["joint_max"]
+    ranges = ", ".join(
+        f"{name} ∈ [{_fmt_joint(j, lo[j])}, {_fmt_joint(j, hi[j])}]"
+        for j, name in enumerate(robot_lib.JOINT_NAMES)
+    )
+    margin = summary["min_singularity_margin_deg"]
+    summary["text"] = [
+        f"{grid.num_tasks} tasks x {grid.num_points} points, "
+        f"{summary['num_infeasible']} infeasible",
+        f"joint ranges: {ranges}",
+        f"min singularity margin (theta2 from 0 / ±180°): {margin:.2f}°",
+        f"pen distance from base: [{summary['pen_radius_m'][0]:.4f}, "
+        f"{summary['pen_radius_m'][1]:.4f}] m; tasks leaving the ±{grid.canvas_half_width:g} "
+        f"canvas: {summary['off_canvas_tasks']}",
+    ]
+    if raise_on_error and summary["num_infeasible"] > 0:
+        raise ValueError(_infeasibility_message(grid, robot, hists, summary))
+    return summary

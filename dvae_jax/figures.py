@@ -1,0 +1,364 @@
+"""The paper's Figures 5-9 as PNG files in ``workdir/figures/``.
+
+* Fig. 5 ``fig5_tradeoff.png``: Rec_loss against MIG, one point per model coloured by β,
+  the per-β mean with its seed spread (± std) as error bars.
+* Fig. 6 ``fig6_training.png``: reconstruction term, KL and MIG over epochs, from
+  ``metrics.jsonl``, per β, mean over seeds.
+* Fig. 7 ``fig7_reconstructions_<model>.png``: test tasks per shape on the canvas, the
+  original dashed and the decoded mean solid.
+* Fig. 8 ``fig8_traversals_<model>.png``: one row per code, columns sweep that code over
+  ``config.eval.traversal_range`` with the others at a reference task's μ; codes whose
+  mean KL is below ``config.eval.inactive_kl`` are marked inactive.
+* Fig. 9 ``fig9_xy_<model>.png``: x(t) and y(t) of the commanded path, the decoded mean
+  and the spread of the n decodings, one task per shape, with AT and RT.
+
+The drawing functions take plain arrays (so tests need no model); ``write_figures``
+computes those arrays from an ``evaluate.EvalContext``. Matplotlib's object API with the
+Agg canvas (``plots.new_figure``), no pyplot state.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from absl import logging
+
+from dvae_jax import data, plots
+from dvae_jax import evaluate as ev_lib
+
+
+def _beta_colours(betas):
+    import matplotlib
+
+    uniq = sorted({float(b) for b in betas})
+    cmap = matplotlib.colormaps["viridis"]
+    return {b: cmap(i / max(1, len(uniq) - 1) * 0.85) for i, b in enumerate(uniq)}
+
+
+def fig5_tradeoff(models, path: str) -> str:
+    """Rec_loss vs MIG: models = report entries with beta, seed, rec_loss, mig."""
+    fig, axes = plots.new_figure(1, 1, panel_inches=4.5)
+    ax = axes[0, 0]
+    colours = _beta_colours([m["beta"] for m in models])
+    mig = np.asarray([m.get("mig", math.nan) for m in models], np.float64)
+    use_mig = bool(np.isfinite(mig).any())
+    for beta, colour in colours.items():
+        group = [m for m in models if float(m["beta"]) == beta]
+        x = np.asarray([m["mig"] if use_mig else m["beta"] for m in group], np.float64)
+        y = np.asarray([m["rec_loss"] for m in group], np.float64)
+        label = "VAE (β=1)" if beta == 1.0 else f"β={beta:g}"
+        ax.scatter(x, y, color=colour, s=22, alpha=0.7, label=f"{label}, {len(group)} seeds")
+        ax.errorbar(
+            np.nanmean(x),
+            np.mean(y),
+            xerr=np.nanstd(x),
+            yerr=np.std(y),
+            fmt="D",
+            color=colour,
+            ms=8,
+            mec="k",
+            capsize=3,
+        )
+    ax.set_xlabel("MIG (higher = more disentangled)" if use_mig else "β (MIG not computed)")
+    ax.set_ylabel("Rec_loss: MSE of the decoded mean (normalised joints)")
+    if not use_mig:
+        ax.set_xscale("log")
+    rec = np.asarray([m["rec_loss"] for m in models])
+    if rec.min() > 0 and rec.max() / rec.min() > 10:
+        ax.set_yscale("log")
+    ax.set_title(
+        "β trade-off: reconstruction vs disentanglement\n(diamonds: mean ± std over seeds)"
+    )
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.legend(fontsize=8)
+    return plots.save_figure(fig, path)
+
+
+def read_metrics_jsonl(path: str) -> list[dict]:
+    """Rows of ``metrics.jsonl`` (blank or broken lines skipped)."""
+    rows = []
+    with open(path) as f:
+        for line in f:
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return rows
+
+
+def training_curves(rows, field: str) -> dict:
+    """Per β: (epochs [S], values [S]), the mean over seeds of ``field`` at each step."""
+    acc: dict[float, dict[int, list]] = {}
+    for r in rows:
+        v = r.get(field)
+        if v is None or not math.isfinite(float(v)):
+            continue
+        acc.setdefault(float(r["beta"]), {}).setdefault(int(r["step"]), []).append(
+            (float(r.get("epoch", r["step"])), float(v))
+        )
+    out = {}
+    for beta, steps in sorted(acc.items()):
+        keys = sorted(steps)
+        out[beta] = (
+            np.asarray([np.mean([e for e, _ in steps[k]]) for k in keys]),
+            np.asarray([np.mean([v for _, v in steps[k]]) for k in keys]),
+        )
+    return out
+
+
+def fig6_training(rows, path: str) -> str:
+    """Reconstruction term, KL and MIG over epochs (per β, mean over seeds)."""
+    fig, axes = plots.new_figure(1, 3, panel_inches=3.6)
+    colours = _beta_colours([r["beta"] for r in rows])
+    panels = (
+        ("rec", "reconstruction term of the loss", True),
+        ("kl", "KL(q(z|x) ‖ N(0, I)) (nats)", True),
+        ("mig", "MIG", False),
+    )
+    for ax, (field, ylabel, log) in zip(axes[0], panels, strict=True):
+        curves = training_curves(rows, field)
+        for beta, (epoch, value) in curves.items():
+            label = "VAE (β=1)" if beta == 1.0 else f"β={beta:g}"
+            ax.plot(
+                epoch,
+                value,
+                "-o" if len(epoch) < 30 else "-",
+                ms=3,
+                color=colours[beta],
+                label=label,
+            )
+        if not curves:
+            ax.text(0.5, 0.5, f"no '{field}' in metrics.jsonl", ha="center", transform=ax.transAxes)
+        elif log and all(np.all(v > 0) for _, v in curves.values()):
+            ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, lw=0.3, alpha=0.5)
+        if curves:
+            ax.legend(fontsize=7)
+    fig.suptitle("Training curves (mean over seeds)")
+    return plots.save_figure(fig, path)
+
+
+def fig7_reconstructions(originals, decoded, row_labels, half_width, path, title="") -> str:
+    """Grid of canvases: originals and decoded [R][C] lists of [T, 2] (rows may be short)."""
+    rows, cols = len(originals), max(1, max(len(r) for r in originals))
+    fig, axes = plots.new_figure(rows, cols, panel_inches=2.4)
+    for r in range(rows):
+        for c in range(cols):
+            ax = axes[r, c]
+            if c >= len(originals[r]):
+                ax.set_axis_off()
+                continue
+            plots.draw_canvas_paths(
+                ax,
+                decoded[r][c],
+                reference=originals[r][c],
+                half_width=half_width,
+                axis_labels=False,
+            )
+            if r == rows - 1:
+                ax.set_xlabel("x (canvas units)")
+            if c == 0:
+                ax.set_ylabel(f"{row_labels[r]}\ny (canvas units)")
+    fig.suptitle(
+        f"Reconstructions {title}\ndashed grey: original, blue: decoded mean (z = μ)", fontsize=9
+    )
+    return plots.save_figure(fig, path)
+
+
+def fig8_traversals(paths, values, kl, inactive_kl, reference, half_width, path, title="") -> str:
+    """Latent traversals: paths [L, S, T, 2] canvas units, values [S], kl [L] nats."""
+    paths = np.asarray(paths)
+    num_codes, steps = paths.shape[:2]
+    fig, axes = plots.new_figure(num_codes, steps, panel_inches=1.35)
+    for l in range(num_codes):
+        active = kl[l] >= inactive_kl
+        for s in range(steps):
+            ax = axes[l, s]
+            plots.draw_canvas_paths(
+                ax,
+                paths[l, s],
+                reference=reference,
+                half_width=half_width,
+                mark_start=active,
+                axis_labels=False,
+                color=None if active else "0.6",
+            )
+            ax.tick_params(labelsize=5)
+            if l == 0:
+                ax.set_title(f"z = {values[s]:+.2g}", fontsize=7)
+            if s == 0:
+                state = "" if active else "\ninactive"
+                ax.set_ylabel(
+                    f"z{l}  KL {kl[l]:.2g}{state}", fontsize=7, color="k" if active else "0.5"
+                )
+    fig.suptitle(
+        f"Latent traversals {title}\nrow l: z_l swept, other codes at the reference task's μ"
+        " (dashed)",
+        fontsize=8,
+    )
+    return plots.save_figure(fig, path, dpi=100)
+
+
+def fig9_xy(commanded, samples, mean, accuracy, repeatability, labels, path, title="") -> str:
+    """x(t), y(t) in mm: commanded [B, T, 2], samples [B, n, T, 2], mean [B, T, 2] (m);
+    accuracy, repeatability [B] m."""
+    commanded, samples, mean = (np.asarray(a) * 1e3 for a in (commanded, samples, mean))
+    b, t = commanded.shape[:2]
+    fig, axes = plots.new_figure(b, 2, panel_inches=3.0)
+    k = np.arange(t)
+    for i in range(b):
+        for j, axis in enumerate(("x", "y")):
+            ax = axes[i, j]
+            lo, hi = samples[i, :, :, j].min(0), samples[i, :, :, j].max(0)
+            ax.fill_between(
+                k,
+                lo,
+                hi,
+                color="tab:blue",
+                alpha=0.2,
+                lw=0,
+                label=f"{samples.shape[1]} decodings (min-max)",
+            )
+            for s in samples[i, : min(10, samples.shape[1]), :, j]:
+                ax.plot(k, s, color="tab:blue", lw=0.4, alpha=0.4)
+            ax.plot(k, commanded[i, :, j], "k--", lw=1.2, label="input (commanded)")
+            ax.plot(k, mean[i, :, j], color="tab:orange", lw=1.4, label="decoded mean")
+            ax.set_xlabel("waypoint (time step)")
+            ax.set_ylabel(f"{axis} (mm, robot base frame)")
+            ax.grid(True, lw=0.3, alpha=0.5)
+            if j == 0:
+                ax.set_title(
+                    f"{labels[i]}: AT = {accuracy[i] * 1e3:.2f} mm, "
+                    f"RT = {repeatability[i] * 1e3:.2f} mm",
+                    fontsize=8,
+                )
+            if i == 0 and j == 1:
+                ax.legend(fontsize=6)
+    fig.suptitle(f"Pen-tip x and y over time {title}")
+    return plots.save_figure(fig, path)
+
+
+def figure_models(models, all_models: bool) -> list[int]:
+    """Positions in ``models`` that get Figures 7-9: all, or the first seed of each β."""
+    if all_models:
+        return list(range(len(models)))
+    first: dict[float, int] = {}
+    for i, m in enumerate(models):
+        first.setdefault(float(m["beta"]), i)
+    return sorted(first.values())
+
+
+def _per_shape(iso_idx, factors, num_shapes, per_shape):
+    """ISO-subset positions of the first ``per_shape`` tasks of each shape: [S] lists."""
+    shape_of = np.asarray(factors)[np.asarray(iso_idx), 0]
+    return [list(np.flatnonzero(shape_of == s)[:per_shape]) for s in range(num_shapes)]
+
+
+def traversal_codes(mu_ref, values):
+    """z for Fig. 8: mu_ref [L], values [S] -> [L, S, L], code l of row l set to values."""
+    num_codes = mu_ref.shape[-1]
+    z = jnp.broadcast_to(mu_ref, (num_codes, values.shape[0], num_codes))
+    eye = jnp.eye(num_codes, dtype=bool)[:, None, :]
+    return jnp.where(eye, values[None, :, None], z)
+
+
+def figure_arrays_fn(ctx, cfg_data, n: int):
+    """A jitted function computing everything Figures 7-9 draw for one model.
+
+    The function maps (params of one model, joints [N, T, J], rows7 [B7], ref_row,
+    rows9 [B9], values [S], key) to a dict: ``orig7``, ``dec7`` [B7, T, 2], ``trav``
+    [L, S, T, 2] and ``ref8`` [T, 2] in canvas units; ``cmd9``, ``mean9`` [B9, T, 2] and
+    ``samples9`` [B9, n, T, 2] pen-tip x, y in m. rows7/rows9 are dataset rows of the
+    Fig. 7 / Fig. 9 tasks, ref_row the Fig. 8 reference, key the ISO noise key.
+    """
+
+    def canvas(x):
+        return data.robot_to_canvas(data.joints_to_paths(x, ctx.robot), cfg_data)
+
+    def xy(x):
+        return data.joints_to_paths(x, ctx.robot)[..., :2]
+
+    def arrays(p, joints, rows7, ref_row, rows9, values, key):
+        x7, x9, x_ref = joints[rows7], joints[rows9], joints[ref_row][None]
+        mu_ref = ctx.encode_fn(p, x_ref)[0][0]
+        z = traversal_codes(mu_ref, values.astype(mu_ref.dtype))
+        trav = ctx.decode_fn(p, z.reshape(-1, z.shape[-1])).reshape(*z.shape[:2], *x7.shape[1:])
+        xs, _, _ = ev_lib.sample_decodings(
+            ctx.encode_fn, ctx.decode_fn, p, x9, ev_lib.task_keys(key, rows9), n
+        )
+        return {
+            "orig7": canvas(x7),
+            "dec7": canvas(ev_lib.decode_mean(ctx.encode_fn, ctx.decode_fn, p, x7)),
+            "trav": canvas(trav),
+            "ref8": canvas(x_ref)[0],
+            "cmd9": xy(x9),
+            "mean9": xy(ev_lib.decode_mean(ctx.encode_fn, ctx.decode_fn, p, x9)),
+            "samples9": xy(xs),
+        }
+
+    return jax.jit(arrays)
+
+
+def write_figures(config, workdir: str, report: dict, ctx) -> list[str]:
+    """Figures 5-9 for the report's models into workdir/figures/; returns the paths."""
+    ev, cfg_data = config.eval, config.data
+    out_dir = os.path.join(workdir, "figures")
+    half = float(cfg_data.canvas_half_width)
+    models = report["models"]
+    written = [fig5_tradeoff(models, os.path.join(out_dir, "fig5_tradeoff.png"))]
+    jsonl = os.path.join(workdir, "metrics.jsonl")
+    if os.path.exists(jsonl):
+        rows = read_metrics_jsonl(jsonl)
+        written.append(fig6_training(rows, os.path.join(out_dir, "fig6_training.png")))
+    else:
+        logging.info("no %s: Fig. 6 skipped", jsonl)
+
+    factors = np.asarray(ctx.dataset.factors)
+    shape_names = tuple(cfg_data.shapes)
+    groups = _per_shape(ctx.iso_idx, factors, len(shape_names), int(ev.figure_tasks_per_shape))
+    rows7 = ctx.iso_idx[np.concatenate([np.asarray(g, np.int64) for g in groups])]
+    splits = np.cumsum([len(g) for g in groups])[:-1]
+    pos9 = np.asarray([g[0] for g in groups if g])
+    rows9 = ctx.iso_idx[pos9]
+    labels9 = [shape_names[int(factors[r, 0])] for r in rows9]
+    sizes = data.factor_sizes(cfg_data)
+    ref_classes = [min(int(c), n - 1) for c, n in zip(ev.traversal_factors, sizes, strict=True)]
+    ref_row = int(data.factors_to_index(np.asarray([ref_classes]), sizes)[0])
+    values = jnp.linspace(*(float(v) for v in ev.traversal_range), int(ev.traversal_steps))
+    iso_key = jax.random.fold_in(ctx.key, 2)  # the decoding noise of evaluate_models
+    arrays_fn = figure_arrays_fn(ctx, cfg_data, int(ev.num_decodings))
+
+    for m in figure_models(models, bool(ev.figure_all_models)):
+        entry = models[m]
+        tag = f"model{entry['index']}_beta{entry['beta']:g}_seed{entry['seed']}"
+        title = f"(β={entry['beta']:g}, seed {entry['seed']})"
+        p = jax.tree.map(lambda a, m=m: a[m], ctx.params)
+        a = jax.device_get(arrays_fn(p, ctx.dataset.joints, rows7, ref_row, rows9, values, iso_key))
+        orig, dec = np.split(a["orig7"], splits), np.split(a["dec7"], splits)
+        path7 = os.path.join(out_dir, f"fig7_reconstructions_{tag}.png")
+        written.append(fig7_reconstructions(orig, dec, shape_names, half, path7, title))
+        kl = np.mean(ctx.iso["kl"][m], axis=0)
+        path8 = os.path.join(out_dir, f"fig8_traversals_{tag}.png")
+        written.append(
+            fig8_traversals(
+                a["trav"],
+                np.asarray(values),
+                kl,
+                float(ev.inactive_kl),
+                a["ref8"],
+                half,
+                path8,
+                title,
+            )
+        )
+        at, rt = ctx.iso["accuracy"][m][pos9], ctx.iso["repeatability"][m][pos9]
+        path9 = os.path.join(out_dir, f"fig9_xy_{tag}.png")
+        written.append(fig9_xy(a["cmd9"], a["samples9"], a["mean9"], at, rt, labels9, path9, title))
+    return written

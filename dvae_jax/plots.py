@@ -1,0 +1,138 @@
+"""Figures, drawn with matplotlib's object API (Agg canvas, no pyplot state).
+
+Figures are made with ``matplotlib.figure.Figure`` and written with ``save_figure``, so
+nothing is registered with pyplot and nothing leaks between calls or threads.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+# Start point and path colours shared by every canvas figure.
+_PATH_COLOR = "tab:blue"
+_REFERENCE_COLOR = "0.55"
+_START_COLOR = "tab:red"
+
+
+def new_figure(rows: int, cols: int, panel_inches: float = 2.6, **subplot_kw):
+    """A Figure with a [rows, cols] grid of axes (always a 2-D array of Axes)."""
+    fig = Figure(figsize=(panel_inches * cols, panel_inches * rows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, squeeze=False, **subplot_kw)
+    return fig, axes
+
+
+def save_figure(fig: Figure, path: str, dpi: int = 120) -> str:
+    """Writes ``fig`` as PNG (creating the folder) and returns the path."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+def draw_canvas_paths(
+    ax,
+    paths,
+    *,
+    half_width: float = 100.0,
+    reference=None,
+    mark_start: bool = True,
+    title: str | None = None,
+    labels=None,
+    color: str | None = None,
+    axis_labels: bool = True,
+):
+    """Draws pen paths on the square drawing canvas.
+
+    Args:
+      ax: a matplotlib Axes.
+      paths: [N, T, 2] or [T, 2] paths in canvas units (e.g. ``data.robot_to_canvas`` of
+        FK positions).
+      half_width: the canvas is drawn as the square +-half_width, canvas units.
+      reference: optional [N, T, 2] / [T, 2] commanded paths, drawn dashed underneath
+        (for reconstructions).
+      mark_start: mark point 0 and an arrow along the first segment (the direction).
+      title: axes title.
+      labels: optional N legend labels.
+      color: one colour for every path (default: blue for one path, a colour cycle else).
+      axis_labels: label x and y with units.
+    """
+    paths = np.asarray(paths, dtype=np.float64)
+    paths = paths[None] if paths.ndim == 2 else paths
+    if reference is not None:
+        ref = np.asarray(reference, dtype=np.float64)
+        ref = ref[None] if ref.ndim == 2 else ref
+        for r in ref:
+            ax.plot(r[:, 0], r[:, 1], ls="--", lw=1.0, color=_REFERENCE_COLOR, zorder=1)
+    for n, p in enumerate(paths):
+        c = color or (_PATH_COLOR if len(paths) == 1 else f"C{n % 10}")
+        label = None if labels is None else labels[n]
+        ax.plot(p[:, 0], p[:, 1], lw=1.4, color=c, label=label, zorder=2)
+        if mark_start:
+            ax.plot(p[0, 0], p[0, 1], "o", ms=4, color=_START_COLOR, zorder=3)
+            if len(p) > 1:
+                ax.annotate(
+                    "",
+                    xy=p[max(1, len(p) // 12)],
+                    xytext=p[0],
+                    arrowprops={"arrowstyle": "-|>", "color": _START_COLOR, "lw": 1.2},
+                    zorder=3,
+                )
+    h = float(half_width)
+    ax.plot([-h, h, h, -h, -h], [-h, -h, h, h, -h], color="0.3", lw=0.8, zorder=0)
+    ax.set_xlim(-1.05 * h, 1.05 * h)
+    ax.set_ylim(-1.05 * h, 1.05 * h)
+    ax.set_aspect("equal")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    if axis_labels:
+        ax.set_xlabel("x (canvas units)")
+        ax.set_ylabel("y (canvas units)")
+    if title:
+        ax.set_title(title, fontsize=8)
+    if labels is not None:
+        ax.legend(fontsize=6, loc="upper right")
+    return ax
+
+
+def canvas_grid_figure(
+    paths,
+    titles=None,
+    *,
+    half_width: float = 100.0,
+    reference=None,
+    row_labels=None,
+    suptitle: str | None = None,
+) -> Figure:
+    """A grid of canvases, one path each (paper Fig. 3 / Fig. 7 layout).
+
+    Args:
+      paths: [R, C, T, 2] canvas paths.
+      titles: optional [R][C] panel titles.
+      reference: optional [R, C, T, 2] commanded paths, drawn dashed.
+      row_labels: optional R labels prefixed to the y axis label of the first column.
+    """
+    paths = np.asarray(paths)
+    rows, cols = paths.shape[:2]
+    fig, axes = new_figure(rows, cols)
+    for r in range(rows):
+        for c in range(cols):
+            ax = axes[r, c]
+            draw_canvas_paths(
+                ax,
+                paths[r, c],
+                half_width=half_width,
+                reference=None if reference is None else reference[r][c],
+                title=None if titles is None else titles[r][c],
+                axis_labels=False,
+            )
+            if r == rows - 1:
+                ax.set_xlabel("x (canvas units)")
+            if c == 0:
+                prefix = "" if row_labels is None else f"{row_labels[r]}\n"
+                ax.set_ylabel(f"{prefix}y (canvas units)")
+    if suptitle:
+        fig.suptitle(suptitle)
+    return fig

@@ -1,0 +1,166 @@
+"""Physical validation report: which dataset tasks to replay, summaries, ``--mode=replay``.
+
+The physics is in :mod:`dvae_jax.replay`; this module chooses tasks, aggregates the
+per-task results per shape and writes ``replay.json`` and the paths figure. The summary
+of one shape (or of all tasks) holds:
+
+* ``mean_error_m``: mean over tasks of each task's mean tracking error (m), i.e. the
+  distance between the executed pen tip and the FK of the commanded waypoint, at the
+  waypoint times; ``max_error_m``: the worst waypoint of any task; ``mean_max_error_m``:
+  the mean over tasks of each task's worst waypoint (corner rounding shows here).
+  Errors are over the tasks that are not NaN-flagged; None where there are none.
+* ``peak_joint_speed`` (rad/s, rad/s, m/s, rad/s), ``peak_force`` (N m, N m, N, N m):
+  maxima over tasks and physics steps, per joint.
+* ``num_nan``, ``num_out_of_limits``, ``num_discontinuous`` (a task may be counted in
+  more than one), ``num_force_saturated`` (informative), ``num_ok`` (none of the three
+  failures).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import time
+
+import jax
+import numpy as np
+from absl import logging
+
+from dvae_jax import robot as robot_lib
+from dvae_jax.replay import Replayer, build_replayer, replay_tasks
+
+
+def spread_indices(factor_sizes, num_tasks: int) -> np.ndarray:
+    """Deterministic tasks spread evenly over a row-major factor grid: -> [num_tasks] int.
+
+    The first factor (the shape) cycles exactly, so every shape gets the same count, and
+    each run of consecutive tasks shares the other factors across shapes (paired
+    comparisons). The other factors follow a 4-d additive low-discrepancy (R_d) sequence,
+    so any prefix covers scales, orientations and positions evenly. ``num_tasks`` of 0 or
+    at least the grid size gives every task.
+    """
+    sizes = np.asarray(factor_sizes, np.int64)
+    total = int(np.prod(sizes))
+    if num_tasks <= 0 or num_tasks >= total:
+        return np.arange(total)
+    dims = len(sizes) - 1
+    phi = 2.0  # the root of x^(d+1) = x + 1, by fixed-point iteration
+    for _ in range(64):
+        phi = (1.0 + phi) ** (1.0 / (dims + 1))
+    alpha = phi ** -np.arange(1, dims + 1)
+    i = np.arange(num_tasks)
+    frac = np.mod(0.5 + np.outer(i // sizes[0], alpha), 1.0)  # [num_tasks, dims]
+    factors = np.concatenate([(i % sizes[0])[:, None], (frac * sizes[1:]).astype(np.int64)], 1)
+    return np.ravel_multi_index(tuple(factors.T), tuple(sizes))
+
+
+def _group_stats(res: dict[str, np.ndarray], mask: np.ndarray) -> dict:
+    """Aggregates of the tasks in ``mask``: errors over the finite ones, flag counts."""
+    finite = mask & ~res["nan"]
+
+    def agg(fn, x):
+        return float(fn(x[finite])) if finite.any() else None
+
+    return {
+        "num_tasks": int(mask.sum()),
+        "mean_error_m": agg(np.mean, res["mean_error"]),  # mean over tasks of the task mean
+        "max_error_m": agg(np.max, res["max_error"]),  # worst waypoint of any task
+        "mean_max_error_m": agg(np.mean, res["max_error"]),  # typical worst waypoint
+        "peak_joint_speed": (
+            np.max(res["peak_speed"][finite], 0).tolist() if finite.any() else None
+        ),  # rad/s, rad/s, m/s, rad/s
+        "peak_force": np.max(res["peak_force"][finite], 0).tolist() if finite.any() else None,
+        "num_nan": int((mask & res["nan"]).sum()),
+        "num_out_of_limits": int((mask & res["out_of_limits"]).sum()),
+        "num_discontinuous": int((mask & res["discontinuous"]).sum()),
+        "num_force_saturated": int((mask & res["force_saturated"]).sum()),
+        "num_ok": int((mask & res["ok"]).sum()),
+    }
+
+
+def summarize(res: dict[str, np.ndarray], shape_ids=None, shape_names=()) -> dict:
+    """JSON-ready summary of :func:`replay_tasks` output, overall and per shape."""
+    n = res["ok"].shape[0]
+    out = {"num_tasks": int(n), "all": _group_stats(res, np.ones(n, bool))}
+    if shape_ids is not None:
+        shape_ids = np.asarray(shape_ids)
+        out["by_shape"] = {
+            name: _group_stats(res, shape_ids == s) for s, name in enumerate(shape_names)
+        }
+    return out
+
+
+def replay_summary(joints, factors, rp: Replayer, *, shape_names, chunk_size: int = 8192) -> dict:
+    """Replays tasks and summarises them: the call for dataset, decoded or traversal tasks.
+
+    Args:
+      joints: [N, T, J] denormalised trajectories (rad, m): pass decoder outputs through
+        ``robot.denormalize`` first.
+      factors: [N, K] int factor classes with the shape first, or None (no ``by_shape``).
+      rp: from :func:`build_replayer`.
+      shape_names: names of the shape classes, in factor order.
+    """
+    res = replay_tasks(rp, joints, chunk_size)
+    return summarize(res, None if factors is None else np.asarray(factors)[:, 0], shape_names)
+
+
+def run_replay_mode(config, workdir: str) -> dict:
+    """``--mode=replay``: replays dataset tasks, writes replay.json and a paths figure.
+
+    All tasks, or ``config.replay.num_tasks`` spread over the factors
+    (:func:`spread_indices`), in chunks of ``config.replay.chunk_size``. Writes
+    ``workdir/replay.json`` (:func:`summarize`, plus the settings) and
+    ``workdir/figures/replay_paths.png`` (commanded vs executed pen paths).
+    """
+    from dvae_jax import data as data_lib
+    from dvae_jax import render
+
+    cfg = config.replay
+    robot = robot_lib.Scara.from_config(config.robot)
+    rp = build_replayer(cfg, robot)
+    sizes = data_lib.factor_sizes(config.data)
+    idx = spread_indices(sizes, cfg.num_tasks)
+    logging.info("replay: building the dataset, replaying %d of %d tasks", idx.size, np.prod(sizes))
+    ds = data_lib.build_dataset(config.data, robot)
+    factors = np.asarray(ds.factors)[idx]
+    joints = np.asarray(robot_lib.denormalize(ds.joints, robot))[idx]
+    del ds
+    start = time.perf_counter()
+    res = replay_tasks(rp, joints, cfg.chunk_size)
+    seconds = time.perf_counter() - start
+    summary = summarize(res, factors[:, 0], tuple(config.data.shapes))
+    segment_s = rp.substeps * float(rp.mj_model.opt.timestep)
+    summary["settings"] = {
+        "substeps": rp.substeps,
+        "timestep_s": float(rp.mj_model.opt.timestep),
+        "task_duration_s": segment_s * (joints.shape[1] - 1),
+        "velocity_lead": bool(cfg.velocity_lead),
+        "seconds": seconds,
+        "physics_steps_per_s": idx.size * (joints.shape[1] - 1) * rp.substeps / seconds,
+        "device": str(jax.devices()[0]),
+    }
+    work = pathlib.Path(workdir)
+    (work / "figures").mkdir(parents=True, exist_ok=True)
+    (work / "replay.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+    # A few tasks per shape, replayed again with their paths kept (a small second compile).
+    pick = np.concatenate(
+        [np.flatnonzero(factors[:, 0] == s)[: cfg.figure_tasks_per_shape] for s in range(sizes[0])]
+    )
+    paths = replay_tasks(rp, joints[pick], len(pick), return_paths=True)
+    render.plot_paths(
+        paths["ref_tip"],
+        paths["tip"],
+        [config.data.shapes[s] for s in factors[pick, 0]],
+        paths["max_error"],
+        work / "figures" / "replay_paths.png",
+    )
+    a = summary["all"]
+    logging.info(
+        "replay: %d tasks in %.1f s; mean error %.3g mm, max %.3g mm; %d ok, %d NaN, "
+        "%d out of limits, %d discontinuous -> %s",
+        idx.size, seconds, 1e3 * (a["mean_error_m"] or np.nan), 1e3 * (a["max_error_m"] or np.nan),
+        a["num_ok"], a["num_nan"], a["num_out_of_limits"], a["num_discontinuous"],
+        work / "replay.json",
+    )  # fmt: skip
+    return summary

@@ -1,0 +1,228 @@
+"""``report.json`` and ``report.md``: Table 3 laid out as the paper's, with its numbers beside.
+
+The JSON holds one entry per model (``models``: index, beta, seed and every metric as a
+float, units in the key: ``_m`` metres, ``_rad`` radians; ``X_std`` is the spread of X
+over test tasks) and ``by_beta``: per β, the mean and the standard deviation over seeds
+(ddof = 1; 0 for a single seed) of every numeric field. The Markdown shows Table 3 with
+rows = metrics and columns = β (ours: mean ± std over seeds; the paper's value beside it),
+then the rows beyond the paper, then every model.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+from dvae_jax import robot as robot_lib
+
+# The paper's Table 3 numbers that we know, by metric and beta. Every other paper cell is
+# "n/a": no number here is guessed or read off a figure.
+PAPER = {
+    "mig": {1.0: 0.015, 5.0: 0.206},
+    "accuracy_m": {1.0: 0.053, 5.0: 0.055},
+}
+
+# (key, label) of the paper's Table 3 rows, then of the rows beyond the paper.
+TABLE3_ROWS = (
+    ("rec_loss", "Rec_loss (normalised joint MSE)"),
+    ("accuracy_m", "Path accuracy AT (m)"),
+    ("repeatability_m", "Path repeatability RT (m)"),
+    ("mig", "MIG"),
+    ("dci_disentanglement", "DCI disentanglement"),
+    ("dci_completeness", "DCI completeness"),
+    ("dci_informativeness", "DCI informativeness"),
+    ("jemmig", "JEMMIG"),
+    ("beta_vae", "βVAE score"),
+    ("factor_vae", "FactorVAE score"),
+)
+EXTRA_ROWS = (
+    ("sap", "SAP"),
+    ("modularity", "Modularity"),
+    ("explicitness", "Explicitness"),
+    ("active_codes", "Active codes (mean KL ≥ threshold)"),
+    ("task_error_rms_m", "Pen-tip error of the decoded mean, RMS (m)"),
+    ("task_error_max_m", "Pen-tip error of the decoded mean, max (m)"),
+    ("accuracy_m_max", "Worst task's AT (m)"),
+    ("repeatability_m_max", "Worst task's RT (m)"),
+    *(
+        (f"joint_{stat}_{name}_{unit}", f"{name} error, {stat.replace('_', '-')} ({unit})")
+        for name, unit in zip(robot_lib.JOINT_NAMES, robot_lib.JOINT_UNITS, strict=True)
+        for stat in ("rms", "max_abs")
+    ),
+)
+# Per-model table columns: key, header, and the key of its spread over tasks (or None).
+MODEL_COLUMNS = (
+    ("rec_loss", "Rec_loss", "rec_loss_std"),
+    ("accuracy_m", "AT (m)", "accuracy_m_std"),
+    ("repeatability_m", "RT (m)", "repeatability_m_std"),
+    ("mig", "MIG", None),
+    ("dci_disentanglement", "DCI-D", None),
+    ("dci_completeness", "DCI-C", None),
+    ("dci_informativeness", "DCI-I", None),
+    ("jemmig", "JEMMIG", None),
+    ("beta_vae", "βVAE", None),
+    ("factor_vae", "FactorVAE", None),
+    ("active_codes", "active", None),
+)
+
+
+def beta_key(beta) -> str:
+    """The JSON key of a β: ``1.0 -> "1"``, ``0.5 -> "0.5"``."""
+    return f"{float(beta):g}"
+
+
+def beta_label(beta) -> str:
+    return "VAE (β=1)" if float(beta) == 1.0 else f"β={float(beta):g}"
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+
+
+def aggregate_by_beta(models) -> dict:
+    """Per β: seeds, and mean / std over seeds (ddof = 1) of every numeric model field."""
+    groups: dict[str, list[dict]] = {}
+    for entry in models:
+        groups.setdefault(beta_key(entry["beta"]), []).append(entry)
+    out = {}
+    for key in sorted(groups, key=float):
+        rows = groups[key]
+        fields = [k for k, v in rows[0].items() if _is_number(v) and k not in ("beta", "seed")]
+        fields = [k for k in fields if k != "index"]
+        mean, std = {}, {}
+        for k in fields:
+            vals = np.asarray([float(r.get(k, math.nan)) for r in rows], np.float64)
+            mean[k] = float(np.mean(vals))
+            std[k] = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
+        out[key] = {
+            "beta": float(rows[0]["beta"]),
+            "seeds": [int(r["seed"]) for r in rows],
+            "num_seeds": len(rows),
+            "mean": mean,
+            "std": std,
+        }
+    return out
+
+
+def paper_table() -> dict:
+    """PAPER with JSON keys: {metric: {beta_key: value}}."""
+    return {k: {beta_key(b): v for b, v in d.items()} for k, d in PAPER.items()}
+
+
+def to_jsonable(obj):
+    """Plain JSON values: NumPy scalars and arrays to Python, NaN and inf to None."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def fmt(v) -> str:
+    """A table cell: 3 significant digits, '—' for a missing or non-finite value."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    return f"{float(v):.3g}"
+
+
+def _ours(agg: dict, key: str) -> str:
+    mean, std = agg["mean"].get(key), agg["std"].get(key)
+    if mean is None or not math.isfinite(mean):
+        return "—"
+    return f"{fmt(mean)} ± {fmt(std)}" if agg["num_seeds"] > 1 else fmt(mean)
+
+
+def _table(rows, by_beta, with_paper: bool) -> list[str]:
+    head, rule = ["Metric"], ["---"]
+    for agg in by_beta.values():
+        head.append(f"{beta_label(agg['beta'])} ours ({agg['num_seeds']} seeds)")
+        rule.append("---:")
+        if with_paper:
+            head.append(f"{beta_label(agg['beta'])} paper")
+            rule.append("---:")
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(rule) + "|"]
+    for key, label in rows:
+        cells = [label]
+        for bkey, agg in by_beta.items():
+            cells.append(_ours(agg, key))
+            if with_paper:
+                paper = PAPER.get(key, {}).get(float(bkey))
+                cells.append("n/a" if paper is None else fmt(paper))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _model_table(models) -> list[str]:
+    head = ["model", "β", "seed"] + [h for _, h, _ in MODEL_COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---:"] * len(head)) + "|"]
+    for m in models:
+        cells = [str(m["index"]), f"{float(m['beta']):g}", str(m["seed"])]
+        for key, _, spread in MODEL_COLUMNS:
+            v = m.get(key)
+            cell = fmt(v)
+            if spread and m.get(spread) is not None and cell != "—":
+                cell += f" ± {fmt(m[spread])}"
+            cells.append(cell)
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def render_markdown(report: dict) -> str:
+    """Report as Markdown: Table 3 (ours beside the paper's), extra rows, every model."""
+    s = report.get("settings", {})
+    by_beta = report["by_beta"]
+    lines = [
+        "# dvae_jax evaluation report",
+        "",
+        f"{len(report['models'])} models. Reconstruction on {s.get('num_rec_tasks', '?')} test "
+        f"tasks (decoded mean, z = μ). ISO 9283 on {s.get('num_test_tasks', '?')} test tasks "
+        f"with n = {s.get('num_decodings', '?')} decodings each (z ~ q(z|x)), attained = FK "
+        "of the decoded joints; AT and RT are means over tasks of each task's worst point. "
+        "Disentanglement metrics on the encoder mean over the full factor grid.",
+        "",
+        "## Table 3",
+        "",
+        "Ours: mean ± std over seeds of each model's value. Paper: the values we know; "
+        "n/a where we have none (none are guessed).",
+        "",
+        *_table(TABLE3_ROWS, by_beta, with_paper=True),
+        "",
+        "## Beyond the paper",
+        "",
+        *_table(EXTRA_ROWS, by_beta, with_paper=False),
+        "",
+        "## Every model",
+        "",
+        "Rec_loss, AT and RT: mean ± std over test tasks.",
+        "",
+        *_model_table(report["models"]),
+        "",
+    ]
+    if report.get("notes"):
+        lines += ["## Notes", "", *[f"- {n}" for n in report["notes"]], ""]
+    return "\n".join(lines)
+
+
+def write_report(report: dict, workdir: str) -> tuple[str, str]:
+    """Writes workdir/report.json and workdir/report.md; returns their paths."""
+    os.makedirs(workdir, exist_ok=True)
+    json_path = os.path.join(workdir, "report.json")
+    md_path = os.path.join(workdir, "report.md")
+    with open(json_path, "w") as f:
+        json.dump(to_jsonable(report), f, indent=1, allow_nan=False)
+    with open(md_path, "w") as f:
+        f.write(render_markdown(report))
+    return json_path, md_path

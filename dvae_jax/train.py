@@ -1,0 +1,422 @@
+"""Training: one model's pure step, the (beta x seed) grid vmapped once inside a scan chunk.
+
+Models. ``config.betas`` x ``range(config.num_seeds)`` is flattened beta-major into the
+model axis M: model m has beta = betas[m // num_seeds] and seed id m % num_seeds. Every
+leaf of the stacked TrainState and every hparams array has M in front. The only
+``jax.vmap`` over M is in :func:`train_chunk`.
+
+Keys (typed, never stored): base = key(config.seed); model key = fold_in(base, seed id);
+init key = fold_in(model key, INIT_TAG); step key = fold_in(model key, step); the data
+order of epoch e = permutation by fold_in(fold_in(model key, SHUFFLE_TAG), e). So models
+that share a seed id share their initial parameters and data order across beta (a beta
+comparison is paired), and nothing about a model depends on M, on steps_per_chunk, or
+on where a run was stopped and resumed (bit for bit on CPU; tests/test_train.py).
+
+Data. The train split [N_train, T, J] stays on device. Step s uses batch b = s mod
+steps_per_epoch of its epoch's permutation, positions [b B, (b+1) B); each epoch drops
+the last N_train mod B positions (a different remainder every epoch).
+
+Schedule. Adam at a constant learning rate (a per-model array injected every step):
+nothing depends on num_epochs, so raising it on a finished run continues the run and
+equals a run made with the larger value from the start.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import importlib.util
+import json
+import math
+import os
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from absl import logging
+
+from dvae_jax import checkpoint, data, log, models, objectives
+from dvae_jax import robot as robot_lib
+from dvae_jax.errors import ConfigError
+
+INIT_TAG = 0xFFFF_FFFF  # fold_in tags far above any step count
+SHUFFLE_TAG = 0xFFFF_FFFE
+MIG_TAG = 0xFFFF_FFFD  # folded into the base key: the fixed MIG subset of the grid
+
+
+@flax.struct.dataclass
+class TrainState:
+    """One model's state (M in front of every leaf once stacked). No PRNG key inside.
+
+    Attributes:
+      step: int32 [] optimiser updates done (strong type: a weak one recompiles on resume).
+      params: the VAE's parameters, float32.
+      opt_state: optax.inject_hyperparams(adam) state.
+    """
+
+    step: jax.Array
+    params: Any
+    opt_state: Any
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """What a chunk's trace depends on besides array shapes (a hashable static argument)."""
+
+    model: models.VAE
+    objective: str
+    batch_size: int
+    steps_per_epoch: int
+    steps_per_chunk: int
+
+
+def optimizer(learning_rate) -> optax.GradientTransformation:
+    return optax.inject_hyperparams(optax.adam)(learning_rate=learning_rate)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _init_state(model: models.VAE, learning_rate, key) -> TrainState:
+    x = jnp.zeros((1, model.num_points, model.num_joints), jnp.float32)
+    params = model.init(key, x, key)["params"]
+    opt_state = optimizer(learning_rate).init(params)
+    return TrainState(step=jnp.zeros((), jnp.int32), params=params, opt_state=opt_state)
+
+
+def create_train_state(config, key) -> TrainState:
+    """One model's initial state from ``config.model`` and an init key."""
+    return _init_state(models.from_config(config), jnp.float32(config.learning_rate), key)
+
+
+def train_step(state: TrainState, hparams: dict, batch, key, *, model, objective: str):
+    """One model, one Adam step. Pure.
+
+    Args:
+      state: one model's TrainState.
+      hparams: this model's scalars (beta, rec_sigma, learning_rate, ...).
+      batch: [B, T, J] float32 normalised joints.
+      key: typed key for the reparameterisation noise.
+      model: the VAE module. objective: ``config.objective``.
+
+    Returns:
+      (new state, metrics): loss, rec, kl, mse scalars and kl_per_dim [L].
+    """
+
+    def loss(params):
+        out = model.apply({"params": params}, batch, key)
+        return objectives.loss_fn(objective, hparams, batch, out, state.step)
+
+    (value, aux), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
+    hyper = {**state.opt_state.hyperparams, "learning_rate": hparams["learning_rate"]}
+    opt_state = state.opt_state._replace(hyperparams=hyper)
+    updates, opt_state = optimizer(hparams["learning_rate"]).update(grads, opt_state, state.params)
+    params = optax.apply_updates(state.params, updates)
+    new = TrainState(step=state.step + 1, params=params, opt_state=opt_state)
+    return new, {"loss": value, **aux}
+
+
+def epoch_order(model_key, epoch, num_train: int):
+    """One model's data order for an epoch: [N_train] int32 permutation."""
+    key = jax.random.fold_in(jax.random.fold_in(model_key, SHUFFLE_TAG), epoch)
+    return jax.random.permutation(key, num_train).astype(jnp.int32)
+
+
+def train_chunk(states, hparams, train_x, model_keys, start, end, *, setup: Setup):
+    """K = setup.steps_per_chunk steps of every model, as one lax.scan.
+
+    Args:
+      states: TrainState with M in front. hparams: dict of [M] arrays.
+      train_x: [N_train, T, J] float32, shared by all models.
+      model_keys: [M] typed keys. start, end: int32 [] global steps; steps >= end are
+        computed but not applied (a run's last chunk), so every chunk has one trace.
+
+    Returns:
+      (states after min(K, end - start) steps, metrics: name -> [K, M] or [K, M, L]).
+    """
+    bsz, spe = setup.batch_size, setup.steps_per_epoch
+    num_train = train_x.shape[0]
+    step_fn = functools.partial(train_step, model=setup.model, objective=setup.objective)
+
+    def one_model(state, hp, order, model_key, step, refresh):
+        epoch, b = step // spe, step % spe
+        order = jax.lax.cond(
+            refresh | (b == 0),
+            lambda: epoch_order(model_key, epoch, num_train),
+            lambda: order,
+        )
+        batch = train_x[jax.lax.dynamic_slice_in_dim(order, b * bsz, bsz)]
+        state, metrics = step_fn(state, hp, batch, jax.random.fold_in(model_key, step))
+        return state, order, metrics
+
+    # The one vmap over the model axis. step and refresh are shared (unbatched), so the
+    # cond above stays a real branch: the permutation is drawn once per epoch.
+    all_models = jax.vmap(one_model, in_axes=(0, 0, 0, 0, None, None))
+
+    def body(carry, i):
+        states, orders = carry
+        step = start + i
+        new, orders, metrics = all_models(states, hparams, orders, model_keys, step, i == 0)
+        # Masking instead of a cond: it fuses into the Adam update and only the last
+        # chunk of a run has steps to drop.
+        keep = step < end
+        states = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new, states)
+        return (states, orders), metrics
+
+    orders = jnp.zeros((model_keys.shape[0], num_train), jnp.int32)
+    steps = jnp.arange(setup.steps_per_chunk, dtype=jnp.int32)
+    (states, _), metrics = jax.lax.scan(body, (states, orders), steps)
+    return states, metrics
+
+
+# --- the grid -------------------------------------------------------------------------
+
+
+def model_table(config) -> list[dict]:
+    """[{"index": m, "beta": beta, "seed": seed id}] for m in 0..M-1, beta-major."""
+    s = int(config.num_seeds)
+    return [
+        {"index": i * s + j, "beta": float(b), "seed": j}
+        for i, b in enumerate(config.betas)
+        for j in range(s)
+    ]
+
+
+def model_keys(config, table: list[dict]):
+    """[M] typed keys, fold_in(key(config.seed), seed id)."""
+    base = jax.random.key(int(config.seed))
+    return jnp.stack([jax.random.fold_in(base, m["seed"]) for m in table])
+
+
+def model_hparams(config, table: list[dict]) -> dict:
+    """Per-model hyperparameter arrays [M]: the objective's plus the learning rate."""
+    hp = objectives.hparams(config, [m["beta"] for m in table])
+    hp["learning_rate"] = jnp.full((len(table),), config.learning_rate, jnp.float32)
+    return hp
+
+
+def init_states(config, keys) -> TrainState:
+    """Stacked initial states, one jitted init per model (so M cannot change a model)."""
+    model, lr = models.from_config(config), jnp.float32(config.learning_rate)
+    one = [_init_state(model, lr, jax.random.fold_in(k, INIT_TAG)) for k in keys]
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *one)
+
+
+def abstract_states(config, num_models: int):
+    """ShapeDtypeStructs (on the default device) of the stacked states."""
+    model, lr = models.from_config(config), jnp.float32(config.learning_rate)
+    one = jax.eval_shape(functools.partial(_init_state, model), lr, jax.random.key(0))
+    sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    return jax.tree.map(
+        lambda s: jax.ShapeDtypeStruct((num_models, *s.shape), s.dtype, sharding=sharding), one
+    )
+
+
+# --- config checks --------------------------------------------------------------------
+
+
+def validate_config(config) -> tuple[np.ndarray, np.ndarray]:
+    """Raises ConfigError listing every bad field; nothing is built or compiled.
+
+    Returns:
+      (train_idx, test_idx) of data.split_indices, as checked against the batch size.
+    """
+    problems = []
+
+    def need(ok, msg):
+        if not ok:
+            problems.append(msg)
+
+    betas = tuple(config.betas) if isinstance(config.betas, tuple | list) else None
+    need(betas, f"betas must be a non-empty tuple of floats, got {config.betas!r}")
+    for b in betas or ():
+        need(math.isfinite(float(b)) and float(b) >= 0.0, f"beta = {b} must be finite, >= 0")
+    need(config.objective in objectives.OBJECTIVES,
+         f"objective = {config.objective!r} not in {objectives.OBJECTIVES}")
+    for name in ("num_seeds", "batch_size", "num_epochs", "steps_per_chunk", "keep",
+                 "log_every_chunks", "checkpoint_every_chunks", "mig_num_samples"):
+        need(int(config[name]) >= 1, f"{name} = {config[name]} must be >= 1")
+    need(int(config.mig_every_epochs) >= 0, "mig_every_epochs must be >= 0 (0 = never)")
+    for name in ("rec_sigma", "learning_rate"):
+        v = float(config[name])
+        need(math.isfinite(v) and v > 0.0, f"{name} = {v} must be finite, > 0")
+    for name in ("latent_dim", "hidden_dim"):
+        need(int(config.model[name]) >= 1, f"model.{name} = {config.model[name]} must be >= 1")
+    try:
+        models.from_config(config)
+    except ConfigError as e:
+        problems.append(str(e))
+    try:
+        grid = data.TaskGrid.from_config(config.data)
+        train_idx, test_idx = data.split_indices(
+            grid.num_tasks, config.data.test_fraction, config.data.split_seed
+        )
+        need(len(train_idx) >= int(config.batch_size), f"batch_size = {config.batch_size} "
+             f"exceeds the {len(train_idx)} tasks of the train split")
+    except ValueError as e:
+        problems.append(str(e))
+        train_idx = test_idx = None
+    if problems:
+        raise ConfigError("Bad config: " + "; ".join(problems) + ".")
+    return train_idx, test_idx
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _write_config(config, workdir: str) -> None:
+    path = os.path.join(workdir, "config.json")
+    new = json.loads(config.to_json_best_effort())
+    if os.path.exists(path):
+        with open(path) as f:
+            old = _flat(json.load(f))
+        changed = {k: (old.get(k), v) for k, v in _flat(new).items() if old.get(k) != v}
+        if changed:
+            logging.warning("config changed since the last run in %s: %s", workdir, changed)
+    with open(path, "w") as f:
+        json.dump(new, f, indent=2, sort_keys=True)
+
+
+# --- the loop -------------------------------------------------------------------------
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _encode_mean(model: models.VAE, params, x):
+    return model.apply({"params": params}, x, method=models.VAE.encode)[0]
+
+
+def _find_mig():
+    """dvae_jax.metrics' ``mig(codes, factors, num_bins=20) -> float``, if it exists yet."""
+    if importlib.util.find_spec("dvae_jax.metrics.mig") is None:
+        return None
+    from dvae_jax.metrics import mig as mig_lib
+
+    return mig_lib.mig if hasattr(mig_lib, "mig") else mig_lib
+
+
+def _check_finite(loss, start: int, table: list[dict], spe: int) -> None:
+    """Raises FloatingPointError naming the first step and models with a non-finite loss."""
+    bad = ~np.isfinite(loss)  # [steps, M]
+    if not bad.any():
+        return
+    k = int(np.flatnonzero(bad.any(axis=1))[0])
+    names = "; ".join(
+        f"model {m} (beta={table[m]['beta']}, seed={table[m]['seed']})"
+        for m in np.flatnonzero(bad[k])
+    )
+    step = start + k
+    raise FloatingPointError(
+        f"Non-finite loss at step {step} (epoch {step // spe}) for {names}. Training "
+        "stopped; that state was not saved, the last good checkpoint is kept."
+    )
+
+
+def train(config, workdir: str):
+    """Trains (or resumes) the whole grid in ``workdir``.
+
+    Returns:
+      (states with M in front, models table).
+    """
+    train_idx, _ = validate_config(config)
+    os.makedirs(workdir, exist_ok=True)
+    _write_config(config, workdir)
+    robot = robot_lib.Scara.from_config(config.robot)
+    dataset = data.build_dataset(config.data, robot)
+    train_x = dataset.joints[jnp.asarray(train_idx)]
+    table = model_table(config)
+    num_models, bsz = len(table), int(config.batch_size)
+    spe = len(train_idx) // bsz
+    # Chunks never span more than two epochs; the result does not depend on the length.
+    setup = Setup(models.from_config(config), config.objective, bsz, spe,
+                  min(int(config.steps_per_chunk), spe))
+    hp, keys = model_hparams(config, table), model_keys(config, table)
+
+    mngr = checkpoint.manager(workdir, int(config.keep))
+    meta = checkpoint.fingerprint(config, table)
+    states, step = checkpoint.restore(mngr, abstract_states(config, num_models), meta)
+    if states is None:
+        states = init_states(config, keys)
+    num_steps = int(config.num_epochs) * spe
+    logging.info("%d models (%s), %d train tasks, %d steps/epoch; step %d of %d",
+                 num_models, "; ".join(f"beta={m['beta']} seed={m['seed']}" for m in table),
+                 len(train_idx), spe, step, num_steps)
+
+    mig_fn, every = _find_mig(), int(config.mig_every_epochs)
+    if every and mig_fn is None:
+        logging.warning("mig_every_epochs = %d but dvae_jax.metrics.mig is missing: no MIG.", every)
+        every = 0
+    if every:
+        n = min(int(config.mig_num_samples), dataset.joints.shape[0])
+        pick = jax.random.choice(jax.random.fold_in(jax.random.key(int(config.seed)), MIG_TAG),
+                                 dataset.joints.shape[0], (n,), replace=False)
+        mig_x, mig_factors = dataset.joints[pick], np.asarray(dataset.factors[pick])
+
+    chunk_fn = jax.jit(train_chunk, static_argnames="setup", donate_argnums=0)
+    writer = log.MetricsWriter(workdir, step)
+    progress = log.Progress(num_steps, num_models * bsz, step)
+    pending, chunks = [], 0
+    try:
+        while step < num_steps:
+            end = min(step + setup.steps_per_chunk, num_steps)
+            states, metrics = chunk_fn(states, hp, train_x, keys, jnp.int32(step),
+                                       jnp.int32(end), setup=setup)
+            metrics = {k: v[: end - step] for k, v in jax.device_get(metrics).items()}
+            _check_finite(metrics["loss"], step, table, spe)
+            pending.append(metrics)
+            prev, step, chunks = step, end, chunks + 1
+            extra = {}
+            if every and (step // spe) // every > (prev // spe) // every:
+                codes = [np.asarray(_encode_mean(setup.model, jax.tree.map(lambda a: a[m],
+                         states.params), mig_x)) for m in range(num_models)]
+                extra["mig"] = np.asarray([mig_fn(c, mig_factors) for c in codes])
+            if chunks % int(config.log_every_chunks) == 0 or step == num_steps or extra:
+                means = {k: np.concatenate([p[k] for p in pending]).mean(axis=0)
+                         for k in pending[0]}
+                writer.write(log.chunk_rows(step, step / spe, table, means, extra))
+                rate, eta = progress.update(step)
+                log.progress_line(step, num_steps, step / spe, rate, eta, means)
+                pending = []
+            if chunks % int(config.checkpoint_every_chunks) == 0 or step == num_steps:
+                checkpoint.save(mngr, step, states, meta)
+    finally:
+        checkpoint.close(mngr)
+        writer.close()
+    return states, table
+
+
+def train_and_evaluate(config, workdir: str) -> None:
+    """Trains (resuming from ``workdir``) and then evaluates, if evaluate.py exists yet."""
+    train(config, workdir)
+    if importlib.util.find_spec("dvae_jax.evaluate") is None:
+        logging.warning("dvae_jax/evaluate.py is missing: evaluation skipped.")
+        return
+    from dvae_jax import evaluate
+
+    evaluate.evaluate_workdir(config, workdir)
+
+
+def load_trained(config, workdir: str):
+    """The trained grid of ``workdir`` (latest checkpoint) for evaluation.
+
+    Returns:
+      (model: models.VAE, params with M in front, models table [{"index", "beta", "seed"}]).
+    """
+    table = model_table(config)
+    mngr = checkpoint.manager(workdir, int(config.keep))
+    try:
+        states, _ = checkpoint.restore(
+            mngr, abstract_states(config, len(table)), checkpoint.fingerprint(config, table)
+        )
+    finally:
+        checkpoint.close(mngr)
+    if states is None:
+        raise ConfigError(f"No checkpoint in {workdir}/checkpoints: train first.")
+    return models.from_config(config), states.params, table

@@ -1,0 +1,244 @@
+"""Evaluation pipeline on stub codecs with known errors, the report, and the figures."""
+
+import json
+import math
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from configs import default
+from dvae_jax import data, evaluate, figures, report
+from dvae_jax import robot as robot_lib
+from dvae_jax.metrics import iso9283
+
+T, J = 8, 4
+HALF_RANGE = np.array([math.radians(132.0), math.radians(150.0), 0.10, math.radians(360.0)])
+
+
+def _config():
+    c = default.get_config()
+    c.data.scales = (0.5, 1.0)
+    c.data.num_orientations = 2
+    c.data.num_positions = 2
+    c.data.num_points = T
+    c.data.test_fraction = 0.25
+    c.eval.num_test_tasks = 10
+    c.eval.num_decodings = 6
+    c.eval.decode_batch = 24  # 4 ISO tasks per chunk: exercises the padded last chunk
+    c.eval.traversal_steps = 3
+    c.eval.figure_tasks_per_shape = 2
+    return c
+
+
+@pytest.fixture(scope="module")
+def setup():
+    config = _config()
+    robot = robot_lib.Scara.from_config(config.robot)
+    dataset = data.build_dataset(config.data, robot)
+    _, test_idx = data.split_indices(dataset.joints.shape[0], 0.25, 0)
+    return config, robot, dataset, test_idx
+
+
+# Stub codec: z is the flattened trajectory, decoded = z + bias (normalised space), with a
+# per-model posterior log-variance. The decoded mean is then exactly x + bias.
+def _encode(p, x):
+    mu = x.reshape(x.shape[0], -1)
+    return mu, jnp.broadcast_to(p["logvar"], mu.shape)
+
+
+def _decode(p, z):
+    return z.reshape(z.shape[0], T, J) + p["bias"]
+
+
+def _fk_np(qn):
+    """Independent float64 FK of normalised joints: [..., T, J] -> [..., T, 3] m."""
+    q = -np.array([1, 1, 0, 1]) * HALF_RANGE + (qn + 1.0) * HALF_RANGE
+    t1, t12 = q[..., 0], q[..., 0] + q[..., 1]
+    return np.stack(
+        [
+            0.45 * np.cos(t1) + 0.45 * np.cos(t12),
+            0.45 * np.sin(t1) + 0.45 * np.sin(t12),
+            -q[..., 2],
+        ],
+        axis=-1,
+    )
+
+
+def test_reconstruction_task_stats_constant_offset():
+    robot = robot_lib.Scara()
+    x = jnp.asarray(np.random.default_rng(0).uniform(-0.5, 0.5, (5, T, J)), jnp.float32)
+    c = 0.01
+    s = evaluate.reconstruction_task_stats(x, x + c, robot)
+    np.testing.assert_allclose(np.asarray(s["mse"]), c * c, rtol=1e-4)
+    np.testing.assert_allclose(
+        np.asarray(s["joint_max_abs"]), np.tile(c * HALF_RANGE, (5, 1)), rtol=1e-4
+    )
+    np.testing.assert_allclose(
+        np.asarray(s["joint_sq"]), np.tile((c * HALF_RANGE) ** 2, (5, 1)), rtol=1e-4
+    )
+    xn = np.asarray(x, np.float64)
+    err = np.linalg.norm(_fk_np(xn + c) - _fk_np(xn), axis=-1)
+    np.testing.assert_allclose(np.asarray(s["task_max"]), err.max(-1), rtol=1e-3)
+    np.testing.assert_allclose(np.asarray(s["task_sq"]), (err**2).mean(-1), rtol=2e-3)
+
+
+def _params(biases, logvars):
+    return {"bias": jnp.asarray(biases, jnp.float32), "logvar": jnp.asarray(logvars, jnp.float32)}
+
+
+def test_pipeline_known_errors(setup):
+    config, robot, dataset, test_idx = setup
+    c = 0.01
+    params = _params([0.0, c], [-30.0, -30.0])  # sigma ~ 3e-7: deterministic decodings
+    rec = evaluate.reconstruction(_encode, _decode, params, dataset.joints, test_idx, robot, 5)
+    rows = evaluate.summarize_reconstruction(rec)
+    assert rows[0]["rec_loss"] < 1e-12
+    np.testing.assert_allclose(rows[1]["rec_loss"], c * c, rtol=1e-4)
+    for j, (name, unit) in enumerate(
+        zip(robot_lib.JOINT_NAMES, robot_lib.JOINT_UNITS, strict=True)
+    ):
+        np.testing.assert_allclose(
+            rows[1][f"joint_rms_{name}_{unit}"], c * HALF_RANGE[j], rtol=1e-4
+        )
+        np.testing.assert_allclose(
+            rows[1][f"joint_max_abs_{name}_{unit}"], c * HALF_RANGE[j], rtol=1e-4
+        )
+    xn = np.asarray(dataset.joints, np.float64)[test_idx]
+    err = np.linalg.norm(_fk_np(xn + c) - _fk_np(xn), axis=-1)  # [N, T]
+    np.testing.assert_allclose(rows[1]["task_error_max_m"], err.max(), rtol=1e-3)
+    np.testing.assert_allclose(rows[1]["task_error_rms_m"], np.sqrt((err**2).mean()), rtol=2e-3)
+
+    key = jax.random.key(0)
+    iso = evaluate.iso_scores(_encode, _decode, params, dataset.joints, test_idx, robot, 4, key, 12)
+    assert iso["accuracy"].shape == (2, len(test_idx))
+    np.testing.assert_allclose(iso["accuracy"][0], 0.0, atol=2e-6)
+    np.testing.assert_allclose(iso["accuracy"][1], err.max(-1), rtol=1e-3)
+    np.testing.assert_allclose(iso["repeatability"], 0.0, atol=2e-5)
+
+
+def test_iso_noise_matches_direct_computation_and_ignores_chunking(setup):
+    config, robot, dataset, test_idx = setup
+    params = _params([0.0], [math.log(0.003**2)])  # sigma = 0.003 in normalised units
+    idx, n, key = test_idx[:5], 7, jax.random.key(3)
+    fine = evaluate.iso_scores(_encode, _decode, params, dataset.joints, idx, robot, n, key, n)
+    coarse = evaluate.iso_scores(_encode, _decode, params, dataset.joints, idx, robot, n, key, 1000)
+    np.testing.assert_allclose(fine["accuracy"], coarse["accuracy"], rtol=1e-5)
+    np.testing.assert_allclose(fine["repeatability"], coarse["repeatability"], rtol=1e-5)
+    # Second implementation: the noise of row r is normal(fold_in(key, r), (n, L)).
+    x = np.asarray(dataset.joints, np.float64)[idx]
+    eps = np.stack(
+        [np.asarray(jax.random.normal(jax.random.fold_in(key, r), (n, T * J))) for r in idx]
+    )
+    xs = x[:, None] + 0.003 * eps.reshape(len(idx), n, T, J)
+    want = iso9283.path_scores(_fk_np(xs), _fk_np(x))
+    assert float(np.min(want.repeatability)) > 1e-4  # the spread is really there
+    np.testing.assert_allclose(fine["accuracy"][0], np.asarray(want.accuracy), rtol=2e-3, atol=1e-6)
+    np.testing.assert_allclose(fine["repeatability"][0], np.asarray(want.repeatability), rtol=2e-3)
+    kl = 0.5 * (x.reshape(len(idx), -1) ** 2 + 0.003**2 - math.log(0.003**2) - 1.0)
+    np.testing.assert_allclose(fine["kl"][0], kl, rtol=1e-4)
+
+
+MODELS = [
+    {"index": 0, "beta": 1.0, "seed": 0},
+    {"index": 1, "beta": 1.0, "seed": 1},
+    {"index": 2, "beta": 5.0, "seed": 0},
+]
+
+
+def _fake_compute_all(dataset, sizes):
+    def compute_all(represent, factor_sizes, key, **overrides):
+        assert tuple(factor_sizes) == tuple(sizes)
+        classes = np.asarray(dataset.factors)[[3, 17, 40]]
+        codes = np.asarray(represent(classes))
+        want = np.asarray(dataset.joints)[[3, 17, 40]].reshape(3, -1)  # rows by index arithmetic
+        np.testing.assert_allclose(codes, want, rtol=1e-6)
+        keys = evaluate.DISENTANGLEMENT_KEYS
+        return {k: 0.1 * (i + 1) for i, k in enumerate(keys)}
+
+    return compute_all
+
+
+def test_report_has_every_field(setup, tmp_path, monkeypatch):
+    config, robot, dataset, test_idx = setup
+    import dvae_jax.metrics as metrics_pkg
+
+    sizes = data.factor_sizes(config.data)
+    monkeypatch.setattr(
+        metrics_pkg, "compute_all", _fake_compute_all(dataset, sizes), raising=False
+    )
+    params = _params([0.0, 0.01, 0.02], [-6.0, -6.0, -5.0])
+    rep, ctx = evaluate.evaluate_models(config, _encode, _decode, params, MODELS, dataset, test_idx)
+    report.write_report(rep, str(tmp_path))
+    loaded = json.load(open(tmp_path / "report.json"))
+    need = [
+        "beta",
+        "seed",
+        "rec_loss",
+        "rec_loss_std",
+        "accuracy_m",
+        "accuracy_m_std",
+        "repeatability_m",
+        "repeatability_m_std",
+        *evaluate.DISENTANGLEMENT_KEYS,
+    ]
+    assert len(loaded["models"]) == 3
+    for entry in loaded["models"]:
+        assert all(entry[k] is not None for k in need), entry
+    assert loaded["models"][0]["mig"] == pytest.approx(0.1)
+    by = loaded["by_beta"]
+    assert set(by) == {"1", "5"} and by["1"]["num_seeds"] == 2
+    r0, r1 = (m["rec_loss"] for m in loaded["models"][:2])
+    assert by["1"]["mean"]["rec_loss"] == pytest.approx((r0 + r1) / 2)
+    assert by["1"]["std"]["rec_loss"] == pytest.approx(abs(r0 - r1) / math.sqrt(2))
+    assert by["5"]["std"]["accuracy_m"] == 0.0
+    md = (tmp_path / "report.md").read_text()
+    assert "Table 3" in md and "0.015" in md and "0.206" in md and "n/a" in md
+    assert "0.053" in md and "0.055" in md
+    assert loaded["paper"] == {
+        "mig": {"1": 0.015, "5": 0.206},
+        "accuracy_m": {"1": 0.053, "5": 0.055},
+    }
+
+
+def test_figures_write_pngs(setup, tmp_path):
+    # A real (untrained) Linen VAE, two models stacked by vmapped init: also checks model_fns.
+    from dvae_jax.models import VAE
+
+    _, robot, dataset, test_idx = setup
+    config = _config()
+    model = VAE(channels=(8, 8), hidden_dim=16, latent_dim=3, num_points=T, num_joints=J)
+    x = dataset.joints[:2]
+    params = jax.vmap(lambda k: model.init(k, x, k)["params"])(
+        jax.random.split(jax.random.key(0), 2)
+    )
+    enc, dec = evaluate.model_fns(model)
+    models = MODELS[::2]
+    config.eval.disentanglement = False
+    rep, ctx = evaluate.evaluate_models(config, enc, dec, params, models, dataset, test_idx)
+    rows = [
+        {
+            "step": s,
+            "epoch": s / 10,
+            "beta": m["beta"],
+            "seed": m["seed"],
+            "rec": 1.0 / (s + 1),
+            "kl": 0.1 * s,
+            **({"mig": 0.01 * s} if s % 2 else {}),
+        }
+        for s in range(1, 6)
+        for m in models
+    ]
+    with open(tmp_path / "metrics.jsonl", "w") as f:
+        f.write("".join(json.dumps(r) + "\n" for r in rows))
+    paths = figures.write_figures(config, str(tmp_path), rep, ctx)
+    assert len(paths) == 2 + 3 * 2  # Figs 5, 6, and 7-9 for the first seed of each beta
+    for p in paths:
+        assert os.path.dirname(p) == str(tmp_path / "figures")
+        with open(p, "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    curves = figures.training_curves(rows, "mig")
+    np.testing.assert_allclose(curves[1.0][1], [0.01, 0.03, 0.05])
+    np.testing.assert_allclose(curves[1.0][0], [0.1, 0.3, 0.5])
