@@ -24,8 +24,12 @@
 
   Actuators are position servos (MJX rejects <pid>) with velocity gain kv, force limits,
   and explicit joint damping (viscous friction). Gains put each joint's closed loop near
-  80 rad/s, critically damped, for its inertia at a mid-workspace pose. Contacts and all
-  constraints are off.
+  80 rad/s, critically damped, for its inertia at a mid-workspace pose. Force limits are
+  of the order of a T6-class arm's peak torques and leave margin over what the dataset's
+  sharpest corners ask for (~320 N m on theta1): while a servo is clamped, MJX 3.17's
+  implicitfast keeps that servo's kv in the implicit velocity derivative where C MuJoCo
+  drops it, so saturated steps differ between the two (replay flags force_saturated).
+  Contacts and all constraints are off.
 -->
 <mujoco model="scara">
   <compiler angle="radian" inertiafromgeom="false" autolimits="false"/>
@@ -56,6 +60,7 @@
   <worldbody>
     <light pos="0.4 -0.4 1.5" dir="0 0.3 -1" diffuse="0.8 0.8 0.8"/>
     <camera name="side" pos="0.25 -1.25 0.9" xyaxes="0.987 -0.158 0 0.098 0.612 0.785"/>
+    <camera name="canvas" pos="0.95 -0.3 0.45" xyaxes="0.651 0.759 0 -0.582 0.499 0.642"/>
     <camera name="top" pos="0.45 0 1.6" xyaxes="1 0 0 0 1 0"/>
     <!-- pedestal below the base frame, and the 0.4 m x 0.4 m canvas at z = -0.10 m -->
     <geom name="pedestal" type="cylinder" fromto="0 0 -0.45 0 0 0.02" size="0.08"
@@ -104,12 +109,12 @@
 
   <actuator>
     <position name="theta1" joint="theta1" kp="12000.0" kv="320.0"
-              forcelimited="true" forcerange="-250.0 250.0"/>
+              forcelimited="true" forcerange="-500.0 500.0"/>
     <position name="theta2" joint="theta2" kp="4000.0" kv="100.0"
-              forcelimited="true" forcerange="-120.0 120.0"/>
+              forcelimited="true" forcerange="-250.0 250.0"/>
     <position name="d3" joint="d3" kp="16000.0" kv="400.0"
-              forcelimited="true" forcerange="-400.0 400.0"/>
+              forcelimited="true" forcerange="-500.0 500.0"/>
     <position name="theta4" joint="theta4" kp="70.0" kv="2.0"
-              forcelimited="true" forcerange="-20.0 20.0"/>
+              forcelimited="true" forcerange="-30.0 30.0"/>
   </actuator>
 </mujoco>

@@ -114,10 +114,11 @@ def get_config() -> ml_collections.ConfigDict:
     replay.kv = (320.0, 100.0, 400.0, 2.0)
     replay.velocity_lead = True  # add ((kv + damping)/kp) * qdot_ref to the command
     # A segment whose joint speed exceeds this is flagged discontinuous (rad/s, m/s):
-    # ~4x the dataset's peak joint speed, below a T6-class arm's rated speeds.
+    # 2-7x the dataset's peak joint speeds (0.8, 1.5, 0, 0.9), below a T6-class arm's.
     replay.max_joint_speed = (3.0, 3.0, 0.5, 6.0)
     replay.figure_tasks_per_shape = 3  # tasks per shape in figures/replay_paths.png
-    replay.render_fps = 25  # frames/s of a rendered replay GIF (subsampled from the physics)
+    replay.render_gifs = False  # also figures/replay_<shape>.gif; needs MUJOCO_GL=egl|osmesa
+    replay.render_fps = 25.0  # frames/s of a rendered replay GIF (subsampled from the physics)
     replay.render_size = (480, 360)  # width, height in pixels
 
     return config

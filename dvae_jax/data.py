@@ -17,9 +17,10 @@ position moves it):
     p_canvas = pos + scale * R(orientation) @ p_shape,   R counter-clockwise
     p_robot  = (p_canvas / canvas_units_per_m + offset_xy,  offset_z)      (m)
 
-The paper's eq. 5 written literally divides by s in homogeneous coordinates, i.e. scales
-the translated point, which would also move the shape's centre with scale (scale and
-position coupled); we keep them independent, as the factor definitions require.
+The paper's eq. 5, read literally, puts s in the homogeneous coordinate, so the division
+by it scales the translated point, ``(R p_shape + pos) / s``: the shape's centre would move
+whenever the scale changes (scale and position coupled, and the position grid would no
+longer be a grid). We keep the two factors independent, as their definitions require.
 
 Joints come from ``robot.ik_path`` (elbow branch theta2 > 0, yaw ``pen_yaw_deg``, theta1
 and theta4 unwrapped along time) and are normalised to [-1, 1] by the joint limits.
@@ -35,9 +36,11 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
+from absl import logging
 
 from dvae_jax import robot as robot_lib
 from dvae_jax import shapes
+from dvae_jax.errors import ConfigError
 
 FACTOR_NAMES = ("shape", "scale", "orientation", "pos_x", "pos_y")
 FACTOR_UNITS = ("index", "1", "deg", "canvas units", "canvas units")
@@ -62,7 +65,7 @@ class TaskGrid:
 
     @classmethod
     def from_config(cls, cfg) -> TaskGrid:
-        """Checks ``config.data`` and converts it; raises ValueError on a bad field."""
+        """Checks ``config.data`` and converts it; raises ConfigError on a bad field."""
         if isinstance(cfg, TaskGrid):
             return cfg
         shapes.check_shape_names(cfg.shapes)
@@ -97,7 +100,7 @@ class TaskGrid:
         if grid.num_tasks >= 2**31:
             problems.append(f"{grid.num_tasks} tasks do not fit int32 indices")
         if problems:
-            raise ValueError("Bad config.data: " + "; ".join(problems) + ".")
+            raise ConfigError("Bad config.data: " + "; ".join(problems) + ".")
         return grid
 
     @property
@@ -224,15 +227,20 @@ def _canvas_path(grid: TaskGrid, factors):
     return canvas_transform(outline, tabs[1][factors[1]], angle, pos)
 
 
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _paths(grid: TaskGrid, in_robot_frame: bool, factors):
+    p = jax.vmap(functools.partial(_canvas_path, grid))(factors)
+    return canvas_to_robot(p, grid) if in_robot_frame else p
+
+
 def canvas_paths(factors, data_cfg):
     """Commanded paths on the canvas: [N, K] int -> [N, T, 2] canvas units."""
-    grid = _as_grid(data_cfg)
-    return jax.vmap(functools.partial(_canvas_path, grid))(jnp.asarray(factors, jnp.int32))
+    return _paths(_as_grid(data_cfg), False, jnp.asarray(factors, jnp.int32))
 
 
 def task_paths(factors, data_cfg):
     """Commanded pen-tip paths: [N, K] int -> [N, T, 3] m in the robot base frame."""
-    return canvas_to_robot(canvas_paths(factors, data_cfg), data_cfg)
+    return _paths(_as_grid(data_cfg), True, jnp.asarray(factors, jnp.int32))
 
 
 def joints_to_paths(joints, robot):
@@ -263,7 +271,7 @@ def build_dataset(data_cfg, robot, check: bool = True) -> Dataset:
       data_cfg: ``config.data`` (or a TaskGrid).
       robot: a ``robot.Scara`` (or ``config.robot``).
       check: if True, a grid with any unreachable or out-of-limits task raises the
-        detailed ValueError of :func:`validate` (feasibility is counted in the same pass,
+        detailed ConfigError of :func:`validate` (feasibility is counted in the same pass,
         so a feasible grid costs one device-to-host scalar).
 
     Returns:
@@ -273,7 +281,7 @@ def build_dataset(data_cfg, robot, check: bool = True) -> Dataset:
     dataset, num_bad = _build(grid, robot)
     if check and int(num_bad) > 0:
         validate(grid, robot)  # raises with counts and factor values
-        raise ValueError(f"{int(num_bad)} tasks are infeasible, but validate() found none.")
+        raise RuntimeError(f"{int(num_bad)} tasks are infeasible, but validate() found none.")
     return dataset
 
 
@@ -288,7 +296,7 @@ def split_indices(num_tasks: int, test_fraction: float, split_seed: int):
       (train_idx, test_idx): sorted, disjoint int32 NumPy arrays covering range(num_tasks).
     """
     if not 0.0 <= test_fraction < 1.0:
-        raise ValueError(f"test_fraction must be in [0, 1), got {test_fraction}.")
+        raise ConfigError(f"test_fraction must be in [0, 1), got {test_fraction}.")
     num_test = int(round(test_fraction * num_tasks))
     with jax.default_device(jax.devices("cpu")[0]):
         key = jax.random.key(split_seed, impl="threefry2x32")
@@ -391,8 +399,9 @@ def validate(data_cfg, robot, chunk_size: int = 65536, raise_on_error: bool = Tr
       data_cfg: ``config.data`` (or a TaskGrid); its sanity is checked first.
       robot: a ``robot.Scara`` (or ``config.robot``).
       chunk_size: tasks per jitted call (bounds device memory; one compile).
-      raise_on_error: raise ValueError naming the offending factor values if any task is
-        unreachable or leaves the joint limits (after unwrapping).
+      raise_on_error: raise ConfigError (a ValueError) that counts the tasks and names the
+        offending factor values if any task is unreachable or leaves the joint limits
+        (checked after unwrapping).
 
     Returns:
       summary (JSON-able): num_tasks, num_points, joint_min/joint_max [J] (rad, m; over all
@@ -401,26 +410,20 @@ def validate(data_cfg, robot, chunk_size: int = 65536, raise_on_error: bool = Tr
     """
     grid, robot = _as_grid(data_cfg), _as_robot(robot)
     chunk = min(chunk_size, grid.num_tasks)
-    hists = [np.zeros((len(_CATEGORIES), n), np.int64) for n in grid.sizes]
-    acc = None
-    for start in range(0, grid.num_tasks, chunk):
-        h, s = jax.device_get(_check_chunk(grid, robot, chunk, jnp.int32(start)))
-        hists = [a + b for a, b in zip(hists, h, strict=True)]
-        if acc is None:
-            acc = s
-            continue
-        for k, op in (("qmin", np.minimum), ("margin", np.minimum), ("rmin", np.minimum)):
-            acc[k] = op(acc[k], s[k])
-        acc["qmax"], acc["rmax"] = np.maximum(acc["qmax"], s["qmax"]), max(acc["rmax"], s["rmax"])
-        acc["off_canvas"] = acc["off_canvas"] + s["off_canvas"]
+    parts = [
+        jax.device_get(_check_chunk(grid, robot, chunk, jnp.int32(start)))
+        for start in range(0, grid.num_tasks, chunk)
+    ]
+    hists = [sum(np.asarray(h[i], np.int64) for h, _ in parts) for i in range(len(grid.sizes))]
+    acc = {k: np.stack([st[k] for _, st in parts]) for k in parts[0][1]}
     summary = {
         "num_tasks": grid.num_tasks,
         "num_points": grid.num_points,
-        "joint_min": [float(v) for v in acc["qmin"]],
-        "joint_max": [float(v) for v in acc["qmax"]],
-        "min_singularity_margin_deg": math.degrees(float(acc["margin"])),
-        "pen_radius_m": [float(acc["rmin"]), float(acc["rmax"])],
-        "off_canvas_tasks": int(acc["off_canvas"]),
+        "joint_min": [float(v) for v in acc["qmin"].min(axis=0)],
+        "joint_max": [float(v) for v in acc["qmax"].max(axis=0)],
+        "min_singularity_margin_deg": math.degrees(float(acc["margin"].min())),
+        "pen_radius_m": [float(acc["rmin"].min()), float(acc["rmax"].max())],
+        "off_canvas_tasks": int(acc["off_canvas"].sum()),
         "num_infeasible": int(hists[0][0].sum()),
     }
     lo, hi = summary["joint_min"], summary["joint_max"]
@@ -438,6 +441,15 @@ def validate(data_cfg, robot, chunk_size: int = 65536, raise_on_error: bool = Tr
         f"{summary['pen_radius_m'][1]:.4f}] m; tasks leaving the ±{grid.canvas_half_width:g} "
         f"canvas: {summary['off_canvas_tasks']}",
     ]
+    if summary["off_canvas_tasks"]:
+        logging.warning("dataset: %d tasks leave the drawable canvas", summary["off_canvas_tasks"])
     if raise_on_error and summary["num_infeasible"] > 0:
-        raise ValueError(_infeasibility_message(grid, robot, hists, summary))
+        raise ConfigError(_infeasibility_message(grid, robot, hists, summary))
     return summary
+
+
+def run_dataset_mode(config, workdir: str) -> str:
+    """``--mode=dataset``: validate, build and export; see ``dataset_io.run_dataset_mode``."""
+    from dvae_jax import dataset_io  # noqa: PLC0415  (dataset_io imports this module)
+
+    return dataset_io.run_dataset_mode(config, workdir)

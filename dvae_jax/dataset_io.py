@@ -32,6 +32,7 @@ from absl import logging
 
 from dvae_jax import data, plots
 from dvae_jax import robot as robot_lib
+from dvae_jax.errors import ConfigError
 
 NPZ_KEYS = ("joints", "latents_classes", "latents_values", "joint_limits", "metadata")
 FORMAT = "dvae_jax-dataset-v1"
@@ -148,7 +149,7 @@ def export_dataset(config, workdir: str) -> str:
       workdir: output folder (created).
 
     Returns:
-      Path of the npz. Raises ValueError (from ``data.validate``) on an infeasible grid.
+      Path of the npz. Raises ConfigError (from ``data.validate``) on an infeasible grid.
     """
     t0 = time.perf_counter()
     grid = data.TaskGrid.from_config(config.data)
@@ -198,16 +199,16 @@ def load_dataset(path: str, verify: bool = True):
       (dataset, info): ``data.Dataset`` of host NumPy arrays (joints [N, T, J] float32,
       factors [N, K] int32; ``jax.device_put`` it to move it), and info with
       latents_values [N, K], joint_limits [J, 2] and the parsed metadata dict.
-      With ``verify``, raises ValueError if the joints do not match their SHA-256.
+      With ``verify``, raises ConfigError if the joints do not match their SHA-256.
     """
     with np.load(path, allow_pickle=False) as z:
         missing = set(NPZ_KEYS) - set(z.files)
         if missing:
-            raise ValueError(f"{path} lacks {sorted(missing)}; not a {FORMAT} file.")
+            raise ConfigError(f"{path} lacks {sorted(missing)}; not a {FORMAT} file.")
         arrays = {k: z[k] for k in NPZ_KEYS}
     meta = json.loads(str(arrays["metadata"]))
     if verify and joints_digest(arrays["joints"]) != meta["joints_sha256"]:
-        raise ValueError(f"{path}: joints do not match metadata joints_sha256 (corrupt file?).")
+        raise ConfigError(f"{path}: joints do not match metadata joints_sha256 (corrupt file?).")
     dataset = data.Dataset(joints=arrays["joints"], factors=arrays["latents_classes"])
     info = {
         "latents_values": arrays["latents_values"],

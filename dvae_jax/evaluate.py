@@ -9,14 +9,12 @@ For every trained model (the leading axis M of the stacked params):
 * ISO 9283 (``metrics.iso9283``) on n decodings per test task, z ~ q(z|x), attained =
   FK of the denormalised decoded joints, commanded = FK of the task's own joints;
 * the disentanglement suite (``metrics.compute_all``) on the encoder mean of dataset rows
-  found by index arithmetic on the full factor grid.
+  found by index arithmetic on the full factor grid;
+* optionally, the MJX replay of the decoded means (``replay_report.replay_summary``).
 
-Decoding noise comes from ``fold_in(key, task_index)``, so every model sees the same ε
-for the same task (common random numbers) and a score does not depend on chunking.
-Everything runs in jitted chunks, vmapped over models, with ``decode_batch`` decoder rows
-per model per chunk bounding memory. ``evaluate_workdir`` writes ``report.json`` and
-``report.md`` (layout and the paper's numbers in ``report.py``) and Figures 5-9
-(``figures.py``).
+The batched, jitted passes are in ``decoding.py``; the report layout and the paper's
+numbers in ``report.py``; Figures 5-9 in ``figures.py``. ``evaluate_workdir`` is
+``--mode=evaluate`` and the end of training.
 """
 
 from __future__ import annotations
@@ -34,9 +32,10 @@ import numpy as np
 from absl import logging
 
 from dvae_jax import data
+from dvae_jax import decoding as dec_lib
 from dvae_jax import report as report_lib
 from dvae_jax import robot as robot_lib
-from dvae_jax.metrics import iso9283
+from dvae_jax.errors import ConfigError
 
 DISENTANGLEMENT_KEYS = (
     "mig",
@@ -52,189 +51,8 @@ DISENTANGLEMENT_KEYS = (
 )
 
 
-def model_fns(model):
-    """(encode_fn, decode_fn) of a Linen VAE: (params, x [B,T,J]) -> (μ, log σ²) [B,L];
-    (params, z [B,L]) -> x̂ [B,T,J], normalised."""
-    enc = type(model).encode
-    dec = type(model).decode
-
-    def encode_fn(params, x):
-        return model.apply({"params": params}, x, method=enc)
-
-    def decode_fn(params, z):
-        return model.apply({"params": params}, z, method=dec)
-
-    return encode_fn, decode_fn
-
-
-def select_tasks(test_idx, num: int, key) -> np.ndarray:
-    """A seeded subset of ``num`` test indices (all when num <= 0), sorted: -> [N] int32."""
-    test_idx = np.asarray(test_idx, np.int32)
-    if num <= 0 or num >= len(test_idx):
-        return test_idx
-    pick = np.asarray(jax.random.permutation(key, len(test_idx)))[:num]
-    return np.sort(test_idx[pick])
-
-
-def reconstruction_task_stats(x, x_hat, robot: robot_lib.Scara):
-    """Per-task reconstruction errors.
-
-    Args:
-      x, x_hat: [..., T, J] input and decoded joints, normalised to [-1, 1].
-
-    Returns:
-      dict of [...] arrays: ``mse`` (normalised), ``task_max``, ``task_sq`` (m, m²:
-      max and mean square of the pen-tip distance over T), and [..., J] ``joint_max_abs``,
-      ``joint_sq`` (rad or m, rad² or m²: over T).
-    """
-    err = x_hat - x
-    lim = robot.limits_array(x.dtype)
-    # The error scaled by the half-range, not a difference of two denormalised values,
-    # so float32 cancellation does not add noise to a small error.
-    q_err = err * (0.5 * (lim[:, 1] - lim[:, 0]))
-    p_err = jnp.linalg.norm(
-        data.joints_to_paths(x_hat, robot) - data.joints_to_paths(x, robot), axis=-1
-    )
-    return {
-        "mse": jnp.mean(err * err, axis=(-2, -1)),
-        "joint_max_abs": jnp.max(jnp.abs(q_err), axis=-2),
-        "joint_sq": jnp.mean(q_err * q_err, axis=-2),
-        "task_max": jnp.max(p_err, axis=-1),
-        "task_sq": jnp.mean(p_err * p_err, axis=-1),
-    }
-
-
-def summarize_reconstruction(stats) -> list[dict]:
-    """Per-task stats ([M, N] / [M, N, J] arrays) -> one dict of floats per model."""
-    out = []
-    for m in range(stats["mse"].shape[0]):
-        row = {
-            "rec_loss": float(np.mean(stats["mse"][m])),
-            "rec_loss_std": float(np.std(stats["mse"][m])),
-            "task_error_rms_m": float(np.sqrt(np.mean(stats["task_sq"][m]))),
-            "task_error_max_m": float(np.max(stats["task_max"][m])),
-        }
-        for j, (name, unit) in enumerate(
-            zip(robot_lib.JOINT_NAMES, robot_lib.JOINT_UNITS, strict=True)
-        ):
-            row[f"joint_rms_{name}_{unit}"] = float(np.sqrt(np.mean(stats["joint_sq"][m, :, j])))
-            row[f"joint_max_abs_{name}_{unit}"] = float(np.max(stats["joint_max_abs"][m, :, j]))
-        out.append(row)
-    return out
-
-
-def sample_decodings(encode_fn, decode_fn, params, x, keys, num_decodings: int):
-    """n decodings per task, z = μ + σ ε with ε from the task's own key.
-
-    Args:
-      params: one model's params; x: [B, T, J] normalised; keys: [B] typed keys.
-
-    Returns:
-      (x_samples [B, n, T, J] normalised, μ [B, L], log σ² [B, L]).
-    """
-    mu, logvar = encode_fn(params, x)
-    eps = jax.vmap(lambda k: jax.random.normal(k, (num_decodings, mu.shape[-1]), mu.dtype))(keys)
-    z = mu[:, None] + jnp.exp(0.5 * logvar)[:, None] * eps
-    xs = decode_fn(params, z.reshape(-1, mu.shape[-1]))
-    return xs.reshape(x.shape[0], num_decodings, *x.shape[1:]), mu, logvar
-
-
-def decode_mean(encode_fn, decode_fn, params, x):
-    """Decoded mean x̂ = decode(μ(x)) of one model: [B, T, J] -> [B, T, J] normalised."""
-    return decode_fn(params, encode_fn(params, x)[0])
-
-
-def task_keys(key, idx):
-    """One key per dataset row: [B] int -> [B] typed keys (independent of batching)."""
-    return jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.asarray(idx))
-
-
-def kl_per_code(mu, logvar):
-    """KL(q(z|x) ‖ N(0, I)) per code: [..., L] -> [..., L] nats."""
-    return 0.5 * (mu * mu + jnp.exp(logvar) - logvar - 1.0)
-
-
-def _padded_chunks(idx: np.ndarray, size: int) -> np.ndarray:
-    """[N] -> [C, size]; the last chunk repeats the final index (its results are dropped)."""
-    size = max(1, min(int(size), len(idx)))
-    num = -(-len(idx) // size)
-    pad = np.full(num * size - len(idx), idx[-1], idx.dtype)
-    return np.concatenate([idx, pad]).reshape(num, size)
-
-
-def _map_chunks(fn, args, idx: np.ndarray, size: int, what: str):
-    """Runs jitted ``fn(*args, chunk)`` over chunks; concatenates outputs [M, C, ...]."""
-    chunks = _padded_chunks(idx, size)
-    outs, t0 = [], time.time()
-    for c, chunk in enumerate(chunks):
-        outs.append(jax.device_get(fn(*args, jnp.asarray(chunk))))
-        if c == 0 or c + 1 == len(chunks) or (c + 1) % max(1, len(chunks) // 10) == 0:
-            done = min((c + 1) * chunks.shape[1], len(idx))
-            logging.info("%s: %d/%d tasks, %.1f s", what, done, len(idx), time.time() - t0)
-    return jax.tree.map(lambda *a: np.concatenate(a, axis=1)[:, : len(idx)], *outs)
-
-
-def reconstruction(encode_fn, decode_fn, params, joints, idx, robot, batch: int):
-    """Decoded-mean errors of every model on tasks ``idx``: -> dict of [M, N(, J)] arrays."""
-
-    def chunk_fn(params, joints, chunk):
-        x = joints[chunk]
-
-        def one(p):
-            mu, _ = encode_fn(p, x)
-            return reconstruction_task_stats(x, decode_fn(p, mu), robot)
-
-        return jax.vmap(one)(params)
-
-    return _map_chunks(jax.jit(chunk_fn), (params, joints), idx, batch, "reconstruction")
-
-
-def iso_scores(encode_fn, decode_fn, params, joints, idx, robot, num_decodings, key, batch):
-    """ISO 9283 AT, RT (m) and KL per code (nats) of every model on tasks ``idx``.
-
-    Returns:
-      dict with ``accuracy``, ``repeatability`` [M, N] m and ``kl`` [M, N, L] nats.
-    """
-
-    def chunk_fn(params, joints, key, chunk):
-        x = joints[chunk]
-        keys = task_keys(key, chunk)
-        commanded = data.joints_to_paths(x, robot)
-
-        def one(p):
-            xs, mu, logvar = sample_decodings(encode_fn, decode_fn, p, x, keys, num_decodings)
-            s = iso9283.path_scores(data.joints_to_paths(xs, robot), commanded)
-            return {
-                "accuracy": s.accuracy,
-                "repeatability": s.repeatability,
-                "kl": kl_per_code(mu, logvar),
-            }
-
-        return jax.vmap(one)(params)
-
-    tasks_per_chunk = max(1, int(batch) // int(num_decodings))
-    return _map_chunks(jax.jit(chunk_fn), (params, joints, key), idx, tasks_per_chunk, "ISO 9283")
-
-
-def summarize_iso(scores, inactive_kl: float) -> list[dict]:
-    """ISO and KL arrays [M, N(, L)] -> one dict of floats per model (mean ± std over tasks)."""
-    out = []
-    for m in range(scores["accuracy"].shape[0]):
-        at, rt = scores["accuracy"][m], scores["repeatability"][m]
-        kl = np.mean(scores["kl"][m], axis=0)
-        out.append(
-            {
-                "accuracy_m": float(np.mean(at)),
-                "accuracy_m_std": float(np.std(at)),
-                "accuracy_m_max": float(np.max(at)),
-                "repeatability_m": float(np.mean(rt)),
-                "repeatability_m_std": float(np.std(rt)),
-                "repeatability_m_max": float(np.max(rt)),
-                "kl_per_code": [float(v) for v in kl],
-                "active_codes": int(np.sum(kl >= inactive_kl)),
-            }
-        )
-    return out
+def _is_scalar(v) -> bool:
+    return isinstance(v, int | float | np.number | np.ndarray | jax.Array) and np.ndim(v) == 0
 
 
 def metric_overrides(eval_cfg) -> dict:
@@ -255,27 +73,33 @@ def disentanglement(encode_fn, params, joints, sizes, key, overrides) -> list[di
     ``data.factors_to_index``.
 
     Returns:
-      one dict per model with the DISENTANGLEMENT_KEYS present in compute_all's output.
+      one dict per model with the scalar entries of compute_all's output (among them
+      DISENTANGLEMENT_KEYS).
     """
-    from dvae_jax.metrics import compute_all  # the suite pulls in scikit-learn
+    import dvae_jax.metrics as metrics_lib  # the suite pulls in scikit-learn
 
+    num_models = jax.tree.leaves(params)[0].shape[0]
+    compute_all = getattr(metrics_lib, "compute_all", None)
+    if compute_all is None:
+        logging.warning("dvae_jax.metrics.compute_all is missing: disentanglement skipped.")
+        return [{} for _ in range(num_models)]
     sizes = tuple(int(n) for n in sizes)
 
     @jax.jit
-    def encode_rows(p, joints, classes):
+    def encode_rows(params, m, joints, classes):
+        p = jax.tree.map(lambda a: a[m], params)
         return encode_fn(p, joints[data.factors_to_index(classes, sizes)])[0]
 
-    num_models = jax.tree.leaves(params)[0].shape[0]
     out = []
     for m in range(num_models):
-        p = jax.tree.map(lambda a, m=m: a[m], params)
 
-        def represent(classes, p=p):
-            return np.asarray(encode_rows(p, joints, jnp.asarray(classes, jnp.int32)))
+        def represent(classes, m=m):
+            return np.asarray(encode_rows(params, m, joints, jnp.asarray(classes, jnp.int32)))
 
         t0 = time.time()
         scores = compute_all(represent, sizes, key, **overrides)
-        row = {k: float(scores[k]) for k in DISENTANGLEMENT_KEYS if k in scores}
+        # Every scalar the suite returns (e.g. a raw JEMMIG beside the normalised one).
+        row = {str(k): float(v) for k, v in scores.items() if _is_scalar(v)}
         logging.info(
             "disentanglement, model %d/%d: %.1f s %s",
             m + 1,
@@ -308,6 +132,21 @@ class EvalContext:
     key: Any
 
 
+def check_eval_config(ev, num_test: int) -> None:
+    """Raises ConfigError naming every ``config.eval`` field that cannot work."""
+    problems = []
+    if num_test < 1:
+        problems.append("the test split is empty (config.data.test_fraction = 0?)")
+    if ev.num_decodings < 2:
+        problems.append(f"num_decodings = {ev.num_decodings}: ISO 9283 repeatability needs >= 2")
+    if ev.decode_batch < 1 or ev.traversal_steps < 1:
+        problems.append("decode_batch and traversal_steps must be >= 1")
+    if len(ev.traversal_range) != 2 or len(ev.traversal_factors) != 5:
+        problems.append("traversal_range needs (lo, hi); traversal_factors 5 factor classes")
+    if problems:
+        raise ConfigError("Bad config.eval: " + "; ".join(problems) + ".")
+
+
 def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset, test_idx):
     """Every Table 3 row for every model.
 
@@ -321,15 +160,18 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
       (report dict for ``report.write_report``, EvalContext for the figures).
     """
     ev = config.eval
+    check_eval_config(ev, len(test_idx))
     robot = robot_lib.Scara.from_config(config.robot)
     key = jax.random.key(ev.seed)
     joints = dataset.joints
-    rec_idx = select_tasks(test_idx, ev.num_rec_tasks, jax.random.fold_in(key, 0))
-    iso_idx = select_tasks(test_idx, ev.num_test_tasks, jax.random.fold_in(key, 1))
+    rec_idx = dec_lib.select_tasks(test_idx, ev.num_rec_tasks, jax.random.fold_in(key, 0))
+    iso_idx = dec_lib.select_tasks(test_idx, ev.num_test_tasks, jax.random.fold_in(key, 1))
     iso_key = jax.random.fold_in(key, 2)
 
-    rec = reconstruction(encode_fn, decode_fn, params, joints, rec_idx, robot, ev.decode_batch)
-    iso = iso_scores(
+    rec = dec_lib.reconstruction(
+        encode_fn, decode_fn, params, joints, rec_idx, robot, ev.decode_batch
+    )
+    iso = dec_lib.iso_scores(
         encode_fn,
         decode_fn,
         params,
@@ -343,7 +185,9 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
     rows = [
         {**a, **b}
         for a, b in zip(
-            summarize_reconstruction(rec), summarize_iso(iso, ev.inactive_kl), strict=True
+            dec_lib.summarize_reconstruction(rec),
+            dec_lib.summarize_iso(iso, ev.inactive_kl),
+            strict=True,
         )
     ]
     if ev.disentanglement:
@@ -385,29 +229,37 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
 
 
 def replay_decoded(config, ctx: EvalContext) -> list[dict]:
-    """MJX replay of every model's decoded-mean paths on the ISO tasks (``replay.py``).
+    """MJX replay of every model's decoded-mean paths on the ISO tasks.
 
     Returns:
-      one ``replay.replay_summary`` dict per model (index, beta, seed added).
+      one ``replay_report.replay_summary`` dict per model (tracking error in m, flags,
+      overall and by shape), with index, beta and seed added.
     """
-    from dvae_jax import replay
+    from dvae_jax import replay, replay_report
 
-    joints = jnp.asarray(ctx.dataset.joints)[ctx.iso_idx]
+    rp = replay.build_replayer(config.replay, ctx.robot)
+    rows = jnp.asarray(ctx.iso_idx)
     factors = np.asarray(ctx.dataset.factors)[ctx.iso_idx]
-    dec = jax.jit(lambda p, x: decode_mean(ctx.encode_fn, ctx.decode_fn, p, x))
+
+    @jax.jit
+    def decoded_joints(params, m, joints, rows):
+        p = jax.tree.map(lambda a: a[m], params)
+        xn = dec_lib.decode_mean(ctx.encode_fn, ctx.decode_fn, p, joints[rows])
+        return robot_lib.denormalize(xn, ctx.robot)
+
     out = []
     for m, meta in enumerate(ctx.models):
-        p = jax.tree.map(lambda a, m=m: a[m], ctx.params)
-        q = robot_lib.denormalize(dec(p, joints), ctx.robot)
-        summary = replay.replay_summary(np.asarray(q), factors)
-        out.append(
-            {
-                "index": int(meta["index"]),
-                "beta": float(meta["beta"]),
-                "seed": int(meta["seed"]),
-                **summary,
-            }
+        q = np.asarray(decoded_joints(ctx.params, m, ctx.dataset.joints, rows))
+        summary = replay_report.replay_summary(
+            q,
+            factors,
+            rp,
+            shape_names=tuple(config.data.shapes),
+            chunk_size=int(config.replay.chunk_size),
         )
+        meta = {"index": int(meta["index"]), "beta": float(meta["beta"]), "seed": int(meta["seed"])}
+        out.append({**meta, **summary})
+        logging.info("replay of model %d/%d done", m + 1, len(ctx.models))
     return out
 
 
@@ -422,7 +274,7 @@ def evaluate_workdir(config, workdir: str) -> dict:
         int(dataset.joints.shape[0]), config.data.test_fraction, config.data.split_seed
     )
     model, params, models_table = train.load_trained(config, workdir)
-    encode_fn, decode_fn = model_fns(model)
+    encode_fn, decode_fn = dec_lib.model_fns(model)
     logging.info("evaluating %d models in %s", len(models_table), workdir)
     report, ctx = evaluate_models(
         config, encode_fn, decode_fn, params, models_table, dataset, test_idx

@@ -2,8 +2,8 @@
 
 * Fig. 5 ``fig5_tradeoff.png``: Rec_loss against MIG, one point per model coloured by β,
   the per-β mean with its seed spread (± std) as error bars.
-* Fig. 6 ``fig6_training.png``: reconstruction term, KL and MIG over epochs, from
-  ``metrics.jsonl``, per β, mean over seeds.
+* Fig. 6 ``fig6_training.png``: training MSE (or the reconstruction term), KL and MIG
+  over epochs, from ``metrics.jsonl``, per β, mean over seeds.
 * Fig. 7 ``fig7_reconstructions_<model>.png``: test tasks per shape on the canvas, the
   original dashed and the decoded mean solid.
 * Fig. 8 ``fig8_traversals_<model>.png``: one row per code, columns sweep that code over
@@ -28,8 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from absl import logging
 
-from dvae_jax import data, plots
-from dvae_jax import evaluate as ev_lib
+from dvae_jax import data, decoding, plots
 
 
 def _beta_colours(betas):
@@ -52,7 +51,14 @@ def fig5_tradeoff(models, path: str) -> str:
         x = np.asarray([m["mig"] if use_mig else m["beta"] for m in group], np.float64)
         y = np.asarray([m["rec_loss"] for m in group], np.float64)
         label = "VAE (β=1)" if beta == 1.0 else f"β={beta:g}"
-        ax.scatter(x, y, color=colour, s=22, alpha=0.7, label=f"{label}, {len(group)} seeds")
+        ax.scatter(
+            x,
+            y,
+            color=colour,
+            s=22,
+            alpha=0.7,
+            label=f"{label}, {len(group)} seed{'s' if len(group) > 1 else ''}",
+        )
         ax.errorbar(
             np.nanmean(x),
             np.mean(y),
@@ -71,6 +77,8 @@ def fig5_tradeoff(models, path: str) -> str:
     rec = np.asarray([m["rec_loss"] for m in models])
     if rec.min() > 0 and rec.max() / rec.min() > 10:
         ax.set_yscale("log")
+    else:
+        ax.ticklabel_format(axis="y", useOffset=False)
     ax.set_title(
         "β trade-off: reconstruction vs disentanglement\n(diamonds: mean ± std over seeds)"
     )
@@ -115,8 +123,11 @@ def fig6_training(rows, path: str) -> str:
     """Reconstruction term, KL and MIG over epochs (per β, mean over seeds)."""
     fig, axes = plots.new_figure(1, 3, panel_inches=3.6)
     colours = _beta_colours([r["beta"] for r in rows])
+    # The batch MSE in normalised joint units (the paper's Rec_loss) where it is logged,
+    # else the reconstruction term of the loss, whose scale depends on rec_sigma.
+    rec = "mse" if any("mse" in r for r in rows) else "rec"
     panels = (
-        ("rec", "reconstruction term of the loss", True),
+        (rec, "training MSE (normalised joints)" if rec == "mse" else "reconstruction term", True),
         ("kl", "KL(q(z|x) ‖ N(0, I)) (nats)", True),
         ("mig", "MIG", False),
     )
@@ -145,8 +156,22 @@ def fig6_training(rows, path: str) -> str:
     return plots.save_figure(fig, path)
 
 
-def fig7_reconstructions(originals, decoded, row_labels, half_width, path, title="") -> str:
-    """Grid of canvases: originals and decoded [R][C] lists of [T, 2] (rows may be short)."""
+def fig7_reconstructions(
+    originals,
+    decoded,
+    row_labels,
+    half_width,
+    path,
+    title="",
+    zoom: float | None = 40.0,
+    mm_per_unit: float = 2.0,
+) -> str:
+    """Grid of canvases: originals and decoded [R][C] lists of [T, 2] canvas units.
+
+    Rows may be short (a shape with fewer test tasks). ``zoom``: each panel shows
+    ± zoom canvas units around its original's centre (None: the whole canvas), so the
+    reconstruction error is visible at a glance; the title gives the task's position.
+    """
     rows, cols = len(originals), max(1, max(len(r) for r in originals))
     fig, axes = plots.new_figure(rows, cols, panel_inches=2.4)
     for r in range(rows):
@@ -155,19 +180,24 @@ def fig7_reconstructions(originals, decoded, row_labels, half_width, path, title
             if c >= len(originals[r]):
                 ax.set_axis_off()
                 continue
+            orig = np.asarray(originals[r][c])
             plots.draw_canvas_paths(
-                ax,
-                decoded[r][c],
-                reference=originals[r][c],
-                half_width=half_width,
-                axis_labels=False,
+                ax, decoded[r][c], reference=orig, half_width=half_width, axis_labels=False
             )
+            if zoom is not None:
+                centre = 0.5 * (orig.min(axis=0) + orig.max(axis=0))
+                ax.set_xlim(centre[0] - zoom, centre[0] + zoom)
+                ax.set_ylim(centre[1] - zoom, centre[1] + zoom)
+                ax.set_title(f"centre ({centre[0]:.0f}, {centre[1]:.0f})", fontsize=7)
             if r == rows - 1:
                 ax.set_xlabel("x (canvas units)")
             if c == 0:
                 ax.set_ylabel(f"{row_labels[r]}\ny (canvas units)")
+    view = "whole canvas" if zoom is None else f"±{zoom:g} units around each task"
     fig.suptitle(
-        f"Reconstructions {title}\ndashed grey: original, blue: decoded mean (z = μ)", fontsize=9
+        f"Reconstructions {title}; 1 canvas unit = {mm_per_unit:g} mm, {view}\n"
+        "dashed grey: original, blue: decoded mean (z = μ), red: start",
+        fontsize=9,
     )
     return plots.save_figure(fig, path)
 
@@ -272,7 +302,7 @@ def traversal_codes(mu_ref, values):
 def figure_arrays_fn(ctx, cfg_data, n: int):
     """A jitted function computing everything Figures 7-9 draw for one model.
 
-    The function maps (params of one model, joints [N, T, J], rows7 [B7], ref_row,
+    The function maps (stacked params, model position m, joints [N, T, J], rows7 [B7], ref_row,
     rows9 [B9], values [S], key) to a dict: ``orig7``, ``dec7`` [B7, T, 2], ``trav``
     [L, S, T, 2] and ``ref8`` [T, 2] in canvas units; ``cmd9``, ``mean9`` [B9, T, 2] and
     ``samples9`` [B9, n, T, 2] pen-tip x, y in m. rows7/rows9 are dataset rows of the
@@ -285,21 +315,22 @@ def figure_arrays_fn(ctx, cfg_data, n: int):
     def xy(x):
         return data.joints_to_paths(x, ctx.robot)[..., :2]
 
-    def arrays(p, joints, rows7, ref_row, rows9, values, key):
+    def arrays(params, m, joints, rows7, ref_row, rows9, values, key):
+        p = jax.tree.map(lambda a: a[m], params)  # inside the jit: no per-leaf compiles
         x7, x9, x_ref = joints[rows7], joints[rows9], joints[ref_row][None]
         mu_ref = ctx.encode_fn(p, x_ref)[0][0]
         z = traversal_codes(mu_ref, values.astype(mu_ref.dtype))
         trav = ctx.decode_fn(p, z.reshape(-1, z.shape[-1])).reshape(*z.shape[:2], *x7.shape[1:])
-        xs, _, _ = ev_lib.sample_decodings(
-            ctx.encode_fn, ctx.decode_fn, p, x9, ev_lib.task_keys(key, rows9), n
+        xs, _, _ = decoding.sample_decodings(
+            ctx.encode_fn, ctx.decode_fn, p, x9, decoding.task_keys(key, rows9), n
         )
         return {
             "orig7": canvas(x7),
-            "dec7": canvas(ev_lib.decode_mean(ctx.encode_fn, ctx.decode_fn, p, x7)),
+            "dec7": canvas(decoding.decode_mean(ctx.encode_fn, ctx.decode_fn, p, x7)),
             "trav": canvas(trav),
             "ref8": canvas(x_ref)[0],
             "cmd9": xy(x9),
-            "mean9": xy(ev_lib.decode_mean(ctx.encode_fn, ctx.decode_fn, p, x9)),
+            "mean9": xy(decoding.decode_mean(ctx.encode_fn, ctx.decode_fn, p, x9)),
             "samples9": xy(xs),
         }
 
@@ -339,11 +370,14 @@ def write_figures(config, workdir: str, report: dict, ctx) -> list[str]:
         entry = models[m]
         tag = f"model{entry['index']}_beta{entry['beta']:g}_seed{entry['seed']}"
         title = f"(β={entry['beta']:g}, seed {entry['seed']})"
-        p = jax.tree.map(lambda a, m=m: a[m], ctx.params)
-        a = jax.device_get(arrays_fn(p, ctx.dataset.joints, rows7, ref_row, rows9, values, iso_key))
+        a = arrays_fn(ctx.params, m, ctx.dataset.joints, rows7, ref_row, rows9, values, iso_key)
+        a = jax.device_get(a)
         orig, dec = np.split(a["orig7"], splits), np.split(a["dec7"], splits)
         path7 = os.path.join(out_dir, f"fig7_reconstructions_{tag}.png")
-        written.append(fig7_reconstructions(orig, dec, shape_names, half, path7, title))
+        mm = 1e3 / float(cfg_data.canvas_units_per_m)
+        written.append(
+            fig7_reconstructions(orig, dec, shape_names, half, path7, title, mm_per_unit=mm)
+        )
         kl = np.mean(ctx.iso["kl"][m], axis=0)
         path8 = os.path.join(out_dir, f"fig8_traversals_{tag}.png")
         written.append(

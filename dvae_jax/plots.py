@@ -78,7 +78,12 @@ def draw_canvas_paths(
                     "",
                     xy=p[max(1, len(p) // 12)],
                     xytext=p[0],
-                    arrowprops={"arrowstyle": "-|>", "color": _START_COLOR, "lw": 1.2},
+                    arrowprops={
+                        "arrowstyle": "-|>",
+                        "color": _START_COLOR,
+                        "lw": 1.2,
+                        "mutation_scale": 12,
+                    },
                     zorder=3,
                 )
     h = float(half_width)

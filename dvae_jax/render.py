@@ -20,7 +20,7 @@ _TRACE_RGBA = np.array([0.85, 0.1, 0.1, 1.0], np.float32)
 _REF_RGBA = np.array([0.1, 0.55, 0.2, 0.6], np.float32)
 
 
-def plot_paths(ref_tip, tip, labels, max_error, path, magnify: float = 20.0) -> None:
+def plot_paths(ref_tip, tip, labels, max_error, path, magnify: float = 10.0) -> None:
     """Commanded vs executed pen paths in the x-y plane, one panel per task, in mm.
 
     Sub-millimetre errors vanish at the scale of a 50 mm shape, so each panel also draws
@@ -46,13 +46,28 @@ def plot_paths(ref_tip, tip, labels, max_error, path, magnify: float = 20.0) -> 
         if i >= n:
             ax.axis("off")
             continue
-        ax.plot(1e3 * ref_tip[i, :, 0], 1e3 * ref_tip[i, :, 1], "-", c="tab:green", lw=2.5,
-                alpha=0.5, label="commanded")  # fmt: skip
-        ax.plot(1e3 * tip[i, :, 0], 1e3 * tip[i, :, 1], ".-", c="tab:red", lw=0.8, ms=2,
-                label="executed (MJX)")  # fmt: skip
+        ax.plot(
+            1e3 * ref_tip[i, :, 0],
+            1e3 * ref_tip[i, :, 1],
+            "-",
+            c="tab:green",
+            lw=2.5,
+            alpha=0.5,
+            label="commanded",
+        )
+        ax.plot(
+            1e3 * tip[i, :, 0],
+            1e3 * tip[i, :, 1],
+            ".-",
+            c="tab:red",
+            lw=0.8,
+            ms=2,
+            label="executed (MJX)",
+        )
         big = 1e3 * (ref_tip[i] + magnify * (tip[i] - ref_tip[i]))
-        ax.plot(big[:, 0], big[:, 1], "--", c="tab:blue", lw=0.7,
-                label=f"executed, error x{magnify:g}")  # fmt: skip
+        ax.plot(
+            big[:, 0], big[:, 1], "--", c="tab:blue", lw=0.7, label=f"executed, error x{magnify:g}"
+        )
         ax.set_title(f"{labels[i]}: max {1e3 * max_error[i]:.2f} mm", fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
         ax.tick_params(labelsize=7)
@@ -78,7 +93,7 @@ def _add_polyline(scene: mujoco.MjvScene, points: np.ndarray, rgba, width: float
         scene.ngeom += 1
 
 
-def render_frames(mj_model, qpos, ref_tip, fps: float, frame_dt: float, size, camera="side"):
+def render_frames(mj_model, qpos, ref_tip, fps: float, frame_dt: float, size, camera="canvas"):
     """Frames of executed joints qpos [F, J] sampled every frame_dt s: -> [F', H, W, 3] uint8.
 
     Draws the commanded path (green) and the pen trace so far (red) on the canvas.
@@ -114,7 +129,7 @@ def save_gif(frames: np.ndarray, path, fps: float) -> None:
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
 
 
-def render_replay(rp, joints, path, fps: float = 25.0, size=(480, 360), camera="side"):
+def render_replay(rp, joints, path, fps: float = 25.0, size=(480, 360), camera="canvas"):
     """Replays one task in MJX and renders it to a GIF.
 
     Args:

@@ -55,6 +55,7 @@ from dvae_jax.errors import ConfigError
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 SITE = "pen_tip"
+_PAPER_ROBOT = robot_lib.Scara()
 
 
 @struct.dataclass
@@ -141,7 +142,7 @@ def load_mj_model(cfg) -> mujoco.MjModel:
     return m
 
 
-def build_replayer(cfg, robot: robot_lib.Scara = robot_lib.Scara()) -> Replayer:
+def build_replayer(cfg, robot: robot_lib.Scara = _PAPER_ROBOT) -> Replayer:
     """Builds the MuJoCo model and its MJX copy, once, from ``config.replay``."""
     m = load_mj_model(cfg)
     mx = mjx.put_model(m, impl="jax")
@@ -299,15 +300,22 @@ def replay_tasks(
             )
             rate = rate_done / max(rate_t, 1e-9)
             logging.info(
-                "replay: %d/%d tasks (%.1f%%), %.3g tasks/s, %.3g physics steps/s, ETA %.0f s",
-                done, n, 100.0 * done / n, rate, rate * steps_per_task, (n - done) / max(rate, 1e-9),
-            )  # fmt: skip
+                "replay: %d/%d tasks (%.1f%%), %.3g tasks/s, %.3g physics steps/s%s, ETA %.0f s",
+                done,
+                n,
+                100.0 * done / n,
+                rate,
+                rate * steps_per_task,
+                "" if done > first_done[0] else " (with compile)",
+                (n - done) / max(rate, 1e-9),
+            )
 
+    xp = jnp if isinstance(joints, jax.Array) else np  # device data stays on the device
     for c in range(num_chunks):
-        chunk = np.asarray(joints[c * chunk_size : (c + 1) * chunk_size], np.float32)
+        chunk = joints[c * chunk_size : (c + 1) * chunk_size].astype(np.float32)
         size = chunk.shape[0]
         if size < chunk_size:  # pad with copies of the chunk's first task: no recompile
-            chunk = np.concatenate([chunk, np.repeat(chunk[:1], chunk_size - size, 0)])
+            chunk = xp.concatenate([chunk, xp.repeat(chunk[:1], chunk_size - size, 0)])
         res = replay_batch(rp, chunk, return_paths)  # dispatched asynchronously
         if pending is not None:
             collect(pending)  # copy out the previous chunk while this one runs

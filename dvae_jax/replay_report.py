@@ -33,23 +33,21 @@ from dvae_jax.replay import Replayer, build_replayer, replay_tasks
 def spread_indices(factor_sizes, num_tasks: int) -> np.ndarray:
     """Deterministic tasks spread evenly over a row-major factor grid: -> [num_tasks] int.
 
-    The first factor (the shape) cycles exactly, so every shape gets the same count, and
-    each run of consecutive tasks shares the other factors across shapes (paired
-    comparisons). The other factors follow a 4-d additive low-discrepancy (R_d) sequence,
-    so any prefix covers scales, orientations and positions evenly. ``num_tasks`` of 0 or
-    at least the grid size gives every task.
+    The first factor (the shape) cycles exactly, so every shape gets the same count (up to
+    one), and each run of S consecutive tasks shares the other factors across the S shapes
+    (paired comparisons). Each other factor k follows the Kronecker sequence
+    ``frac(0.5 + n sqrt(p_k))`` (p_k = 2, 3, 5, 7, ...: badly approximable, independent
+    irrationals), so any prefix covers every scale, orientation and position near-evenly.
+    ``num_tasks`` of 0, or at least the grid size, gives every task.
     """
     sizes = np.asarray(factor_sizes, np.int64)
     total = int(np.prod(sizes))
     if num_tasks <= 0 or num_tasks >= total:
         return np.arange(total)
-    dims = len(sizes) - 1
-    phi = 2.0  # the root of x^(d+1) = x + 1, by fixed-point iteration
-    for _ in range(64):
-        phi = (1.0 + phi) ** (1.0 / (dims + 1))
-    alpha = phi ** -np.arange(1, dims + 1)
+    primes = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37][: len(sizes) - 1]
+    alpha = np.mod(np.sqrt(np.asarray(primes, np.float64)), 1.0)
     i = np.arange(num_tasks)
-    frac = np.mod(0.5 + np.outer(i // sizes[0], alpha), 1.0)  # [num_tasks, dims]
+    frac = np.mod(0.5 + np.outer(i // sizes[0], alpha), 1.0)  # [num_tasks, K-1]
     factors = np.concatenate([(i % sizes[0])[:, None], (frac * sizes[1:]).astype(np.int64)], 1)
     return np.ravel_multi_index(tuple(factors.T), tuple(sizes))
 
@@ -110,7 +108,8 @@ def run_replay_mode(config, workdir: str) -> dict:
     All tasks, or ``config.replay.num_tasks`` spread over the factors
     (:func:`spread_indices`), in chunks of ``config.replay.chunk_size``. Writes
     ``workdir/replay.json`` (:func:`summarize`, plus the settings) and
-    ``workdir/figures/replay_paths.png`` (commanded vs executed pen paths).
+    ``workdir/figures/replay_paths.png`` (commanded vs executed pen paths), and with
+    ``config.replay.render_gifs`` one rendered ``figures/replay_<shape>.gif`` per shape.
     """
     from dvae_jax import data as data_lib
     from dvae_jax import render
@@ -123,7 +122,7 @@ def run_replay_mode(config, workdir: str) -> dict:
     logging.info("replay: building the dataset, replaying %d of %d tasks", idx.size, np.prod(sizes))
     ds = data_lib.build_dataset(config.data, robot)
     factors = np.asarray(ds.factors)[idx]
-    joints = np.asarray(robot_lib.denormalize(ds.joints, robot))[idx]
+    joints = np.asarray(robot_lib.denormalize(ds.joints[idx], robot))
     del ds
     start = time.perf_counter()
     res = replay_tasks(rp, joints, cfg.chunk_size)
@@ -135,8 +134,7 @@ def run_replay_mode(config, workdir: str) -> dict:
         "timestep_s": float(rp.mj_model.opt.timestep),
         "task_duration_s": segment_s * (joints.shape[1] - 1),
         "velocity_lead": bool(cfg.velocity_lead),
-        "seconds": seconds,
-        "physics_steps_per_s": idx.size * (joints.shape[1] - 1) * rp.substeps / seconds,
+        "seconds_with_compile": seconds,
         "device": str(jax.devices()[0]),
     }
     work = pathlib.Path(workdir)
@@ -155,12 +153,26 @@ def run_replay_mode(config, workdir: str) -> dict:
         paths["max_error"],
         work / "figures" / "replay_paths.png",
     )
+    if cfg.render_gifs:  # one GIF per shape; needs a GL backend (MUJOCO_GL=egl or osmesa)
+        for s, name in enumerate(config.data.shapes):
+            task = np.flatnonzero(factors[:, 0] == s)[:1]
+            try:
+                gif = work / "figures" / f"replay_{name}.gif"
+                render.render_replay(rp, joints[task[0]], gif, cfg.render_fps, cfg.render_size)
+            except Exception as e:  # a missing GL context must not lose the run
+                logging.warning("replay: no GIF for %s (%s: %s)", name, type(e).__name__, e)
     a = summary["all"]
     logging.info(
         "replay: %d tasks in %.1f s; mean error %.3g mm, max %.3g mm; %d ok, %d NaN, "
         "%d out of limits, %d discontinuous -> %s",
-        idx.size, seconds, 1e3 * (a["mean_error_m"] or np.nan), 1e3 * (a["max_error_m"] or np.nan),
-        a["num_ok"], a["num_nan"], a["num_out_of_limits"], a["num_discontinuous"],
+        idx.size,
+        seconds,
+        1e3 * (a["mean_error_m"] or np.nan),
+        1e3 * (a["max_error_m"] or np.nan),
+        a["num_ok"],
+        a["num_nan"],
+        a["num_out_of_limits"],
+        a["num_discontinuous"],
         work / "replay.json",
-    )  # fmt: skip
+    )
     return summary

@@ -148,7 +148,8 @@ def _ours(agg: dict, key: str) -> str:
 def _table(rows, by_beta, with_paper: bool) -> list[str]:
     head, rule = ["Metric"], ["---"]
     for agg in by_beta.values():
-        head.append(f"{beta_label(agg['beta'])} ours ({agg['num_seeds']} seeds)")
+        seeds = f"{agg['num_seeds']} seed{'s' if agg['num_seeds'] > 1 else ''}"
+        head.append(f"{beta_label(agg['beta'])} ours ({seeds})")
         rule.append("---:")
         if with_paper:
             head.append(f"{beta_label(agg['beta'])} paper")
@@ -211,6 +212,25 @@ def render_markdown(report: dict) -> str:
         *_model_table(report["models"]),
         "",
     ]
+    if report.get("replay"):
+        lines += [
+            "## Physical validation: MJX replay of the decoded means",
+            "",
+            "Tracking error of the executed pen tip against the FK of the decoded waypoints.",
+            "",
+            "| model | β | seed | mean error (m) | mean worst waypoint (m) | worst (m)"
+            " | ok / tasks |",
+            "|---:|---:|---:|---:|---:|---:|---:|",
+        ]
+        for r in report["replay"]:
+            a = r.get("all", {})
+            lines.append(
+                f"| {r['index']} | {float(r['beta']):g} | {r['seed']}"
+                f" | {fmt(a.get('mean_error_m'))} | {fmt(a.get('mean_max_error_m'))}"
+                f" | {fmt(a.get('max_error_m'))}"
+                f" | {a.get('num_ok', '—')} / {a.get('num_tasks', '—')} |"
+            )
+        lines.append("")
     if report.get("notes"):
         lines += ["## Notes", "", *[f"- {n}" for n in report["notes"]], ""]
     return "\n".join(lines)

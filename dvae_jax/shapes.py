@@ -28,6 +28,8 @@ import math
 
 import numpy as np
 
+from dvae_jax.errors import ConfigError
+
 SHAPE_NAMES = ("circle", "square", "triangle", "star")
 
 # Regular polygons by vertex count; the circle and the star are special cases below.
@@ -35,17 +37,17 @@ _POLYGON_SIDES = {"square": 4, "triangle": 3}
 
 
 def check_shape_names(names) -> None:
-    """Raises ValueError naming any unknown or repeated shape name."""
+    """Raises ConfigError (a ValueError) naming any unknown or repeated shape name."""
     names = tuple(names)
     if not names:
-        raise ValueError("config.data.shapes is empty: at least one shape is needed.")
+        raise ConfigError("config.data.shapes is empty: at least one shape is needed.")
     unknown = [n for n in names if n not in SHAPE_NAMES]
     if unknown:
-        raise ValueError(
+        raise ConfigError(
             f"Unknown shape name(s) {unknown} in config.data.shapes; known: {SHAPE_NAMES}."
         )
     if len(set(names)) != len(names):
-        raise ValueError(f"Repeated shape name in config.data.shapes: {names}.")
+        raise ConfigError(f"Repeated shape name in config.data.shapes: {names}.")
 
 
 def polygon_vertices(name: str, radius: float, star_inner_ratio: float) -> np.ndarray:
@@ -91,7 +93,7 @@ def resample_closed(vertices: np.ndarray, num_points: int) -> np.ndarray:
 def outline(name: str, num_points: int, radius: float, star_inner_ratio: float) -> np.ndarray:
     """One outline at scale 1, orientation 0, centred at the origin: -> [T, 2] float64."""
     if num_points < 2:
-        raise ValueError(f"num_points must be >= 2 (got {num_points}): a path needs two points.")
+        raise ConfigError(f"num_points must be >= 2 (got {num_points}): a path needs two points.")
     if name == "circle":
         angle = np.linspace(0.0, 2.0 * math.pi, num_points)
         pts = radius * np.stack([np.cos(angle), np.sin(angle)], axis=-1)

@@ -25,10 +25,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib
 import importlib.util
 import json
 import math
 import os
+import types
 from typing import Any
 
 import flax.struct
@@ -196,18 +198,24 @@ def model_hparams(config, table: list[dict]) -> dict:
     return hp
 
 
+def _state_sharding():
+    # Fresh and restored states must agree on this (committed) placement, or the chunk
+    # compiles again after a resume.
+    return jax.sharding.SingleDeviceSharding(jax.devices()[0])
+
+
 def init_states(config, keys) -> TrainState:
     """Stacked initial states, one jitted init per model (so M cannot change a model)."""
     model, lr = models.from_config(config), jnp.float32(config.learning_rate)
     one = [_init_state(model, lr, jax.random.fold_in(k, INIT_TAG)) for k in keys]
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *one)
+    return jax.device_put(jax.tree.map(lambda *xs: jnp.stack(xs), *one), _state_sharding())
 
 
 def abstract_states(config, num_models: int):
-    """ShapeDtypeStructs (on the default device) of the stacked states."""
+    """ShapeDtypeStructs of the stacked states, placed as :func:`init_states` places them."""
     model, lr = models.from_config(config), jnp.float32(config.learning_rate)
     one = jax.eval_shape(functools.partial(_init_state, model), lr, jax.random.key(0))
-    sharding = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    sharding = _state_sharding()
     return jax.tree.map(
         lambda s: jax.ShapeDtypeStruct((num_models, *s.shape), s.dtype, sharding=sharding), one
     )
@@ -294,12 +302,16 @@ def _encode_mean(model: models.VAE, params, x):
 
 
 def _find_mig():
-    """dvae_jax.metrics' ``mig(codes, factors, num_bins=20) -> float``, if it exists yet."""
-    if importlib.util.find_spec("dvae_jax.metrics.mig") is None:
-        return None
-    from dvae_jax.metrics import mig as mig_lib
+    """``mig(codes [N, L], factors [N, K], num_bins=20) -> float`` from dvae_jax.metrics
+    (exported by the package or in metrics/mig.py), or None while it does not exist."""
+    from dvae_jax import metrics as metrics_pkg
 
-    return mig_lib.mig if hasattr(mig_lib, "mig") else mig_lib
+    fn = getattr(metrics_pkg, "mig", None)
+    if fn is None and importlib.util.find_spec("dvae_jax.metrics.mig") is not None:
+        fn = importlib.import_module("dvae_jax.metrics.mig")
+    if isinstance(fn, types.ModuleType):
+        fn = getattr(fn, "mig", None)
+    return fn if callable(fn) else None
 
 
 def _check_finite(loss, start: int, table: list[dict], spe: int) -> None:

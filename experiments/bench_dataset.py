@@ -139,6 +139,7 @@ def main(argv=None) -> dict:
     import jaxlib  # noqa: PLC0415
 
     result.update(
+        load_average_1_5_15=list(os.getloadavg()),
         device=str(jax.devices()[0]),
         device_kind=jax.devices()[0].device_kind,
         cpu=_cpu_model(),
@@ -154,20 +155,21 @@ def main(argv=None) -> dict:
         + " ".join(sys.argv[1:] if argv is None else argv),
     )
     table = [
-        "| pipeline | median s | runs s |",
-        "|---|---|---|",
-        f"| JAX jit+vmap ({result['device_kind']}) | {jax_s:.3f} | "
+        "| pipeline | median s | min s | runs s |",
+        "|---|---|---|---|",
+        f"| JAX jit+vmap ({result['device_kind']}) | {jax_s:.3f} | {min(jax_all):.3f} | "
         + ", ".join(f"{t:.3f}" for t in jax_all)
         + " |",
     ]
     if "numpy_s" in result:
         table.append(
             f"| NumPy vectorised (CPU) | {result['numpy_s']:.3f} | "
+            f"{min(result['numpy_runs_s']):.3f} | "
             + ", ".join(f"{t:.3f}" for t in result["numpy_runs_s"])
             + " |"
         )
     print(f"device: {result['device']} ({result['device_kind']}); cpu: {result['cpu']}")
-    print(f"versions: {result['versions']}")
+    print(f"versions: {result['versions']}; load average {result['load_average_1_5_15']}")
     print(f"{grid.num_tasks} tasks x {grid.num_points} points; JAX first call {first:.2f} s")
     if "numpy_s" in result:
         print(

@@ -172,17 +172,34 @@ def test_build_small_grid_matches_commanded_paths():
     np.testing.assert_allclose(data.joints_to_paths(ds.joints, robot), commanded, atol=2e-6)
 
 
+def _check_design_claims(summary):
+    """DESIGN 3: theta1 in [-82, -15] deg, theta2 in [54, 126] deg (rounded: 53.7 measured),
+    >= 53 deg from the stretch singularity, d3 = 0.10 m, every task feasible, on canvas."""
+    assert summary["num_infeasible"] == 0 and summary["off_canvas_tasks"] == 0
+    lo, hi = np.degrees(summary["joint_min"]), np.degrees(summary["joint_max"])
+    assert -82.0 <= lo[0] and hi[0] <= -15.0
+    assert 53.0 <= lo[1] and hi[1] <= 126.0
+    assert summary["min_singularity_margin_deg"] >= 53.0
+    np.testing.assert_allclose([summary["joint_min"][2], summary["joint_max"][2]], 0.1, atol=1e-6)
+
+
+def test_reduced_grid_validation_matches_design():
+    # Every shape and scale, the extreme and central positions, 8 orientations; the
+    # full grid runs in the slow test below.
+    cfg = _config(num_orientations=8, num_positions=3)
+    summary = data.validate(cfg.data, R.Scara.from_config(cfg.robot))
+    assert summary["num_tasks"] == 4 * 6 * 8 * 3 * 3
+    _check_design_claims(summary)
+    assert summary["min_singularity_margin_deg"] < 54.0  # the bound is nearly tight
+
+
+@pytest.mark.slow
 def test_full_grid_validation_matches_design():
-    # All 983,040 tasks (~5-10 s on a 2-core CPU): DESIGN 3's feasibility claims.
+    # All 983,040 tasks: ~5 s on an idle 2-core CPU, ~15 s when it is shared.
     cfg = _config()
     summary = data.validate(cfg.data, R.Scara.from_config(cfg.robot))
-    assert summary["num_tasks"] == 983_040 and summary["num_infeasible"] == 0
-    lo, hi = np.degrees(summary["joint_min"]), np.degrees(summary["joint_max"])
-    assert -82.0 <= lo[0] and hi[0] <= -15.0  # theta1 in [-82, -15] deg
-    assert 53.0 <= lo[1] and hi[1] <= 126.0  # theta2 in [54, 126] deg (53.7 measured)
-    assert summary["min_singularity_margin_deg"] >= 53.0
-    assert summary["off_canvas_tasks"] == 0
-    np.testing.assert_allclose([summary["joint_min"][2], summary["joint_max"][2]], 0.1, atol=1e-6)
+    assert summary["num_tasks"] == 983_040
+    _check_design_claims(summary)
 
 
 def _numpy_pen_paths(cfg):

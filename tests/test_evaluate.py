@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from configs import default
-from dvae_jax import data, evaluate, figures, report
+from dvae_jax import data, decoding, evaluate, figures, report
 from dvae_jax import robot as robot_lib
+from dvae_jax.errors import ConfigError
 from dvae_jax.metrics import iso9283
 
 T, J = 8, 4
@@ -71,7 +72,7 @@ def test_reconstruction_task_stats_constant_offset():
     robot = robot_lib.Scara()
     x = jnp.asarray(np.random.default_rng(0).uniform(-0.5, 0.5, (5, T, J)), jnp.float32)
     c = 0.01
-    s = evaluate.reconstruction_task_stats(x, x + c, robot)
+    s = decoding.reconstruction_task_stats(x, x + c, robot)
     np.testing.assert_allclose(np.asarray(s["mse"]), c * c, rtol=1e-4)
     np.testing.assert_allclose(
         np.asarray(s["joint_max_abs"]), np.tile(c * HALF_RANGE, (5, 1)), rtol=1e-4
@@ -93,8 +94,8 @@ def test_pipeline_known_errors(setup):
     config, robot, dataset, test_idx = setup
     c = 0.01
     params = _params([0.0, c], [-30.0, -30.0])  # sigma ~ 3e-7: deterministic decodings
-    rec = evaluate.reconstruction(_encode, _decode, params, dataset.joints, test_idx, robot, 5)
-    rows = evaluate.summarize_reconstruction(rec)
+    rec = decoding.reconstruction(_encode, _decode, params, dataset.joints, test_idx, robot, 5)
+    rows = decoding.summarize_reconstruction(rec)
     assert rows[0]["rec_loss"] < 1e-12
     np.testing.assert_allclose(rows[1]["rec_loss"], c * c, rtol=1e-4)
     for j, (name, unit) in enumerate(
@@ -112,7 +113,7 @@ def test_pipeline_known_errors(setup):
     np.testing.assert_allclose(rows[1]["task_error_rms_m"], np.sqrt((err**2).mean()), rtol=2e-3)
 
     key = jax.random.key(0)
-    iso = evaluate.iso_scores(_encode, _decode, params, dataset.joints, test_idx, robot, 4, key, 12)
+    iso = decoding.iso_scores(_encode, _decode, params, dataset.joints, test_idx, robot, 4, key, 12)
     assert iso["accuracy"].shape == (2, len(test_idx))
     np.testing.assert_allclose(iso["accuracy"][0], 0.0, atol=2e-6)
     np.testing.assert_allclose(iso["accuracy"][1], err.max(-1), rtol=1e-3)
@@ -123,8 +124,8 @@ def test_iso_noise_matches_direct_computation_and_ignores_chunking(setup):
     config, robot, dataset, test_idx = setup
     params = _params([0.0], [math.log(0.003**2)])  # sigma = 0.003 in normalised units
     idx, n, key = test_idx[:5], 7, jax.random.key(3)
-    fine = evaluate.iso_scores(_encode, _decode, params, dataset.joints, idx, robot, n, key, n)
-    coarse = evaluate.iso_scores(_encode, _decode, params, dataset.joints, idx, robot, n, key, 1000)
+    fine = decoding.iso_scores(_encode, _decode, params, dataset.joints, idx, robot, n, key, n)
+    coarse = decoding.iso_scores(_encode, _decode, params, dataset.joints, idx, robot, n, key, 1000)
     np.testing.assert_allclose(fine["accuracy"], coarse["accuracy"], rtol=1e-5)
     np.testing.assert_allclose(fine["repeatability"], coarse["repeatability"], rtol=1e-5)
     # Second implementation: the noise of row r is normal(fold_in(key, r), (n, L)).
@@ -204,19 +205,22 @@ def test_report_has_every_field(setup, tmp_path, monkeypatch):
 
 
 def test_figures_write_pngs(setup, tmp_path):
-    # A real (untrained) Linen VAE, two models stacked by vmapped init: also checks model_fns.
-    from dvae_jax.models import VAE
-
+    # A small linear-tanh codec with 3 codes (the real VAE runs in the slow test).
     _, robot, dataset, test_idx = setup
     config = _config()
-    model = VAE(channels=(8, 8), hidden_dim=16, latent_dim=3, num_points=T, num_joints=J)
-    x = dataset.joints[:2]
-    params = jax.vmap(lambda k: model.init(k, x, k)["params"])(
-        jax.random.split(jax.random.key(0), 2)
-    )
-    enc, dec = evaluate.model_fns(model)
-    models = MODELS[::2]
+    a = np.random.default_rng(0).normal(0.0, 0.3, (2, T * J, 3)).astype(np.float32)
+    params = {"A": jnp.asarray(a)}
+
+    def enc(p, x):
+        mu = x.reshape(x.shape[0], -1) @ p["A"]
+        return mu, jnp.full_like(mu, -4.0)
+
+    def dec(p, z):
+        return jnp.tanh(z @ p["A"].T).reshape(z.shape[0], T, J)
+
+    models = MODELS[:2]  # one beta: Figures 7-9 for its first seed only
     config.eval.disentanglement = False
+    config.eval.figure_tasks_per_shape = 1
     rep, ctx = evaluate.evaluate_models(config, enc, dec, params, models, dataset, test_idx)
     rows = [
         {
@@ -234,7 +238,7 @@ def test_figures_write_pngs(setup, tmp_path):
     with open(tmp_path / "metrics.jsonl", "w") as f:
         f.write("".join(json.dumps(r) + "\n" for r in rows))
     paths = figures.write_figures(config, str(tmp_path), rep, ctx)
-    assert len(paths) == 2 + 3 * 2  # Figs 5, 6, and 7-9 for the first seed of each beta
+    assert len(paths) == 5  # Figs 5, 6, and 7-9 for the first seed of the one beta
     for p in paths:
         assert os.path.dirname(p) == str(tmp_path / "figures")
         with open(p, "rb") as f:
@@ -242,3 +246,50 @@ def test_figures_write_pngs(setup, tmp_path):
     curves = figures.training_curves(rows, "mig")
     np.testing.assert_allclose(curves[1.0][1], [0.01, 0.03, 0.05])
     np.testing.assert_allclose(curves[1.0][0], [0.1, 0.3, 0.5])
+
+
+@pytest.mark.slow
+def test_tiny_training_run_end_to_end(tmp_path):
+    # configs/tiny.py trained for real, then --mode=evaluate's entry point with MJX replay.
+    from configs import tiny
+    from dvae_jax import train
+
+    config = tiny.get_config()
+    config.eval.num_decodings = 10
+    config.eval.replay = True
+    config.eval.metric_num_train = 200
+    config.eval.metric_num_test = 100
+    train.train(config, str(tmp_path))
+    rep = evaluate.evaluate_workdir(config, str(tmp_path))
+    loaded = json.load(open(tmp_path / "report.json"))
+    assert [m["beta"] for m in loaded["models"]] == [1.0, 5.0, 10.0]
+    assert set(loaded["by_beta"]) == {"1", "5", "10"}
+    assert all(m["rec_loss"] > 0 and m["accuracy_m"] > 0 for m in loaded["models"])
+    assert len(rep["replay"]) == 3 and rep["replay"][0]["num_tasks"] == len(
+        decoding.select_tasks(data.split_indices(32, 0.25, 0)[1], 1000, jax.random.key(0))
+    )
+    assert "MJX replay" in (tmp_path / "report.md").read_text()
+    pngs = sorted(os.listdir(tmp_path / "figures"))
+    assert "fig5_tradeoff.png" in pngs and "fig6_training.png" in pngs
+    assert sum(p.startswith("fig8_traversals") for p in pngs) == 3
+
+
+def test_bad_eval_config_fails_before_compiling(setup):
+    config, _, dataset, test_idx = setup
+    config = _config()
+    config.eval.num_decodings = 1
+    with pytest.raises(ConfigError, match="num_decodings"):
+        evaluate.evaluate_models(config, _encode, _decode, {}, MODELS, dataset, test_idx)
+
+
+def test_traversal_codes_and_figure_models():
+    mu = jnp.array([0.1, -0.2, 0.3])
+    values = jnp.array([-2.5, 0.0, 2.5])
+    z = np.asarray(figures.traversal_codes(mu, values))
+    assert z.shape == (3, 3, 3)
+    for l in range(3):
+        np.testing.assert_allclose(z[l, :, l], values)  # row l sweeps code l
+        others = [k for k in range(3) if k != l]
+        np.testing.assert_allclose(z[l][:, others], np.tile(np.asarray(mu)[others], (3, 1)))
+    assert figures.figure_models(MODELS, all_models=False) == [0, 2]
+    assert figures.figure_models(MODELS, all_models=True) == [0, 1, 2]

@@ -143,7 +143,7 @@ def test_singularity_margin_and_jacobian():
     np.testing.assert_allclose(R.singularity_margin(q), expect, atol=1e-6)
     # det of the planar Jacobian from autodiff of FK, against a1 a2 sin(theta2).
     qs = _random_q(4, 16, jnp.float32)
-    jac = jax.vmap(jax.jacfwd(lambda v: R.fk(v, ROBOT)[:2]))(qs)[:, :, :2]
+    jac = jax.jit(jax.vmap(jax.jacfwd(lambda v: R.fk(v, ROBOT)[:2])))(qs)[:, :, :2]
     np.testing.assert_allclose(jnp.linalg.det(jac), R.jacobian_det(qs, ROBOT), atol=1e-6)
 
 

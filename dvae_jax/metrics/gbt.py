@@ -1,0 +1,305 @@
+"""Exact, fast re-implementation of scikit-learn's ``GradientBoostingClassifier()``.
+
+disentanglement_lib's DCI fits one ``GradientBoostingClassifier()`` (100 stages, learning
+rate 0.1, depth-3 trees, squared-error splits on log-loss gradients, float32 features) per
+factor. scikit-learn grows one tree per class per stage in Python: 11,400 small trees for
+factors of 4, 6, 40, 32 and 32 classes. The trees of one stage depend only on that stage's
+gradients, so here every class tree of every target grows at once, level by level.
+
+Split search is exact, not binned. Each feature is sorted once; per node, class and
+feature the best threshold maximises scikit-learn's proxy ``S_L²/n_L + S_R²/n_R`` over
+all positions whose float32 value exceeds the previous node member's by more than
+``FEATURE_THRESHOLD`` (1e-7, compared in float32 as in ``_partitioner.pyx``), threshold at
+the float64 midpoint. To avoid computing prefix sums at every one of N·D·classes
+positions, positions are grouped into blocks of ``block`` sorted positions: from each
+block's member count, sum and positive-part sum we bound the proxy of every candidate in
+the block, evaluate exactly only the blocks whose bound reaches the best exact value found
+so far, and so return the same maximiser as a full scan (``prune=False`` does the full
+scan). Ties in the proxy go to the lowest feature index, then the lowest position;
+scikit-learn breaks such ties by its random feature order (``random_state=None`` in the
+library), so only then can the two differ.
+
+Leaf values are scikit-learn's Newton step, ``mean(g)·(K−1)/K / mean(p(1−p))`` (binary:
+without the factor), 0 when the denominator is below 1e-150; raw scores start at the
+link of the class priors. ``feature_importances_`` are scikit-learn's: per tree the
+unnormalised impurity decrease per feature over the root count, averaged over trees with a
+split, normalised to sum 1 (zeros if no tree split).
+
+Shapes: N samples, D features (the code dimensions L, in DCI), C classes, R tree rows
+(C per multiclass target, 1 per binary target).
+"""
+
+import dataclasses
+
+import numpy as np
+import scipy.special
+import scipy.stats
+
+from dvae_jax.metrics.gbt_search import SortedFeatures, best_splits, level_aggregates
+
+_IMPURITY_EPS = np.finfo(np.float64).eps  # scikit-learn's leaf test: impurity <= EPSILON
+
+
+@dataclasses.dataclass(frozen=True)
+class GradientBoostedTrees:
+    """A fitted ensemble for one target; trees are complete, depth ``depth``.
+
+    Attributes:
+      classes_: [C] the sorted class labels.
+      init_raw: [R] raw score before any tree (link of the class priors).
+      feature: [S, R, 2**depth - 1] int, split feature per internal node (heap order).
+      threshold: [S, R, 2**depth - 1] float64; +inf where the node is a leaf (go left).
+      leaf_value: [S, R, 2**depth] float64 Newton-step values (not yet times the rate).
+      learning_rate: shrinkage applied to every leaf value.
+      feature_importances_: [D] normalised impurity-based importances.
+      train_raw: [N, R] raw scores of the training points after the last stage.
+    """
+
+    classes_: np.ndarray
+    init_raw: np.ndarray
+    feature: np.ndarray
+    threshold: np.ndarray
+    leaf_value: np.ndarray
+    learning_rate: float
+    feature_importances_: np.ndarray
+    train_raw: np.ndarray
+
+    def decision_function(self, x) -> np.ndarray:
+        """Raw scores [N, R] of float inputs x [N, D] (cast to float32 as scikit-learn)."""
+        x = np.asarray(x, dtype=np.float32)
+        num_stages, rows, num_internal = self.feature.shape
+        depth = int(np.log2(num_internal + 1))
+        raw = np.tile(self.init_raw, (x.shape[0], 1))
+        cols = np.arange(rows)
+        for s in range(num_stages):
+            # [N, R, internal]: every node's test for every point, then route in depth steps.
+            goes_right = x[:, self.feature[s]] > self.threshold[s]
+            node = np.zeros((x.shape[0], rows), dtype=np.int64)
+            for _ in range(depth):
+                right = np.take_along_axis(goes_right, node[:, :, None], axis=2)[:, :, 0]
+                node = 2 * node + 1 + right
+            leaf = node - num_internal
+            raw += self.learning_rate * self.leaf_value[s][cols[None, :], leaf]
+        return raw
+
+    def predict_proba(self, x) -> np.ndarray:
+        """Class probabilities [N, C]."""
+        raw = self.decision_function(x)
+        if len(self.classes_) == 2:
+            p1 = scipy.special.expit(raw[:, 0])
+            return np.stack([1.0 - p1, p1], axis=1)
+        return scipy.special.softmax(raw, axis=1)
+
+    def predict(self, x) -> np.ndarray:
+        """Predicted labels [N] (binary: class 1 where the raw score is >= 0)."""
+        raw = self.decision_function(x)
+        return self._labels(raw)
+
+    def predict_train(self) -> np.ndarray:
+        """Predicted labels of the training points, from the stored raw scores."""
+        return self._labels(self.train_raw)
+
+    def _labels(self, raw):
+        if len(self.classes_) == 2:
+            return self.classes_[(raw[:, 0] >= 0).astype(np.int64)]
+        return self.classes_[np.argmax(raw, axis=1)]
+
+
+def _encode(targets, num_points):
+    """Label-encodes each target; returns classes, codes and the tree-row layout."""
+    classes, codes, row_target, row_class = [], [], [], []
+    for t, y in enumerate(targets):
+        y = np.asarray(y).reshape(-1)
+        if y.shape[0] != num_points:
+            raise ValueError(f"target {t} has {y.shape[0]} labels for {num_points} points")
+        cls, code = np.unique(y, return_inverse=True)
+        if len(cls) < 2:
+            raise ValueError(
+                f"target {t} has a single class ({cls}); gradient boosting (like "
+                "scikit-learn) needs at least 2"
+            )
+        classes.append(cls)
+        codes.append(code.astype(np.int64))
+        rows = [1] if len(cls) == 2 else list(range(len(cls)))
+        row_target += [t] * len(rows)
+        row_class += rows
+    return classes, codes, np.asarray(row_target), np.asarray(row_class)
+
+
+def _init_raw(codes, num_classes):
+    """Raw scores of scikit-learn's DummyClassifier(prior) init through the loss link."""
+    prior = np.bincount(codes, minlength=num_classes) / codes.shape[0]
+    eps = np.finfo(np.float64).eps
+    prior = np.clip(prior, eps, 1 - eps)
+    if num_classes == 2:
+        return scipy.special.logit(prior[1:])
+    return np.log(prior / scipy.stats.gmean(prior))
+
+
+def _negative_gradient(raw, onehot, row_target, num_classes):
+    """y − p per tree row [R, N]: softmax within each multiclass target, expit if binary."""
+    prob = np.empty_like(raw)
+    for t, k in enumerate(num_classes):
+        rows = row_target == t
+        if k == 2:
+            prob[rows] = scipy.special.expit(raw[rows])
+        else:
+            prob[rows] = scipy.special.softmax(raw[rows], axis=0)
+    return onehot - prob
+
+
+@dataclasses.dataclass(frozen=True)
+class _StageTrees:
+    """One stage's trees: [R, 2**depth - 1] nodes, leaf heap index per point [R, N]."""
+
+    feature: np.ndarray
+    threshold: np.ndarray
+    leaf: np.ndarray
+    gain: np.ndarray  # [R, D] unnormalised impurity decrease per feature
+
+
+def _grow_stage(feats, grad, max_depth, prune):
+    """Grows the depth-``max_depth`` regression tree of every row on its gradients [R, N]."""
+    num_rows, n = grad.shape
+    d = feats.rank.shape[0]
+    rows = np.arange(num_rows)[:, None]
+    points = np.arange(n)[None, :]
+    rank_flat = feats.rank.reshape(-1)
+    sorted_grad = feats.gather(grad)  # [R, D, NP]
+    num_internal = 2**max_depth - 1
+    feature = np.zeros((num_rows, num_internal), dtype=np.int64)
+    threshold = np.full((num_rows, num_internal), np.inf)
+    gain = np.zeros((num_rows, d))
+    node = np.zeros((num_rows, n), dtype=np.int32)  # index within the level; -1: done
+    leaf = np.zeros((num_rows, n), dtype=np.int32)  # heap index of each point's leaf
+    agg = None
+    for level in range(max_depth):
+        width = 2**level
+        agg, node_sorted, count, total, sq = level_aggregates(feats, sorted_grad, node, agg)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            impurity = sq / count - (total / count) ** 2
+        is_open = (count >= 2) & (impurity > _IMPURITY_EPS)
+        best = best_splits(feats, sorted_grad, node_sorted, agg, total, count, is_open, prune=prune)
+        split = is_open & np.isfinite(best.proxy)
+        # Impurity decrease n·imp − n_L·imp_L − n_R·imp_R over the root count, in the
+        # proxy form (the same quantity without the Σg² cancellation).
+        decrease = np.where(split, best.proxy - total**2 / np.maximum(count, 1), 0.0) / n
+        np.add.at(gain, (np.broadcast_to(rows, split.shape), best.feature), decrease)
+        heap = width - 1 + np.arange(width)
+        feature[:, heap] = np.where(split, best.feature, 0)
+        threshold[:, heap] = np.where(split, best.threshold, np.inf)
+        # Route points: right iff their rank on the split feature is >= the position;
+        # points of unsplit nodes stop here.
+        code = np.where(split, best.feature * n, -1).astype(np.int64).reshape(-1)
+        flat = np.maximum(node, 0) + (rows * width).astype(np.int32)
+        f_off = code[flat]
+        stop = (f_off < 0) | (node < 0)
+        leaf = np.where(stop & (node >= 0), width - 1 + node, leaf)
+        where = best.position.reshape(-1)[flat]
+        right = rank_flat[np.maximum(f_off, 0) + points] >= where
+        node = np.where(stop, -1, 2 * node + right).astype(np.int32)
+        if not (node >= 0).any():
+            break
+    else:
+        leaf = np.where(node >= 0, num_internal + node, leaf)
+    return _StageTrees(feature, threshold, leaf.astype(np.int64), gain)
+
+
+def _newton_step(grad, onehot, leaf, newton_scale, num_nodes):
+    """Leaf values [R, num_nodes] as scikit-learn's _update_terminal_regions."""
+    num_rows = grad.shape[0]
+    key = (np.arange(num_rows)[:, None] * num_nodes + leaf).reshape(-1)
+    size = num_rows * num_nodes
+    prob = onehot - grad
+    num = np.bincount(key, grad.reshape(-1), size).reshape(num_rows, -1)
+    den = np.bincount(key, (prob * (1 - prob)).reshape(-1), size).reshape(num_rows, -1)
+    cnt = np.maximum(np.bincount(key, minlength=size).reshape(num_rows, -1), 1)
+    numerator = num / cnt * newton_scale[:, None]
+    denominator = den / cnt
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.abs(denominator) < 1e-150, 0.0, numerator / denominator)
+
+
+def fit_gbt(
+    x,
+    targets,
+    *,
+    n_estimators: int = 100,
+    learning_rate: float = 0.1,
+    max_depth: int = 3,
+    block: int = 64,
+    prune: bool = True,
+) -> list[GradientBoostedTrees]:
+    """Fits one ``GradientBoostingClassifier()``-equivalent ensemble per target.
+
+    Args:
+      x: [N, D] features (cast to float32, as scikit-learn does).
+      targets: sequence of T label arrays [N], each with at least 2 classes.
+      n_estimators, learning_rate, max_depth: scikit-learn's parameters (its defaults).
+      block: sorted positions per bounding block (speed only; the result does not change).
+      prune: skip blocks whose proxy bound cannot beat the best split (speed only).
+
+    Returns:
+      T fitted ensembles, in target order.
+    """
+    x = np.asarray(x, dtype=np.float32)
+    if x.ndim != 2 or not np.isfinite(x).all():
+        raise ValueError("x must be a finite [N, D] array")
+    n, d = x.shape
+    if not 1 <= max_depth <= 6:
+        raise ValueError("max_depth must be in 1..6")
+    classes, codes, row_target, row_class = _encode(targets, n)
+    num_classes = [len(c) for c in classes]
+    num_rows = len(row_target)
+    onehot = np.stack([codes[t] == k for t, k in zip(row_target, row_class)]).astype(np.float64)
+    # The factor (K−1)/K of scikit-learn's multiclass Newton step (1 for binary targets).
+    k_rows = np.asarray([num_classes[t] for t in row_target], dtype=np.float64)
+    newton_scale = np.where(k_rows == 2, 1.0, (k_rows - 1) / k_rows)
+    raw0 = np.concatenate([_init_raw(codes[t], num_classes[t]) for t in range(len(targets))])
+    raw = np.tile(raw0[:, None], (1, n))  # [R, N]
+
+    feats = SortedFeatures.build(x, block)
+    num_internal = 2**max_depth - 1
+    feature = np.zeros((n_estimators, num_rows, num_internal), dtype=np.int64)
+    threshold = np.full((n_estimators, num_rows, num_internal), np.inf)
+    leaf_value = np.zeros((n_estimators, num_rows, num_internal + 1))
+    importance = np.zeros((num_rows, d))  # summed unnormalised tree importances
+    relevant = np.zeros(num_rows, dtype=bool)  # rows with at least one split tree
+    for s in range(n_estimators):
+        grad = _negative_gradient(raw, onehot, row_target, num_classes)
+        tree = _grow_stage(feats, grad, max_depth, prune)
+        feature[s], threshold[s] = tree.feature, tree.threshold
+        importance += tree.gain
+        relevant |= tree.gain.any(axis=1)
+        value = _newton_step(grad, onehot, tree.leaf, newton_scale, 2 * num_internal + 1)
+        raw += learning_rate * np.take_along_axis(value, tree.leaf, axis=1)
+        # A leaf at depth l < max_depth is reached through its always-left descendant.
+        heap = np.arange(2 * num_internal + 1)
+        depth_of = np.floor(np.log2(heap + 1)).astype(np.int64)
+        final = (heap + 1) * 2 ** (max_depth - depth_of) - 1 - num_internal
+        used = np.zeros(value.shape, dtype=bool)
+        np.put_along_axis(used, tree.leaf, True, axis=1)
+        rr, hh = np.nonzero(used)
+        leaf_value[s, rr, final[hh]] = value[rr, hh]
+
+    models = []
+    for t in range(len(targets)):
+        sel = row_target == t
+        imp = importance[sel].sum(axis=0)
+        if relevant[sel].any() and imp.sum() > 0:
+            imp = imp / imp.sum()
+        else:
+            imp = np.zeros(d)
+        models.append(
+            GradientBoostedTrees(
+                classes_=classes[t],
+                init_raw=raw0[sel],
+                feature=feature[:, sel],
+                threshold=threshold[:, sel],
+                leaf_value=leaf_value[:, sel],
+                learning_rate=float(learning_rate),
+                feature_importances_=imp,
+                train_raw=raw[sel].T.copy(),
+            )
+        )
+    return models

@@ -1,0 +1,168 @@
+"""Training throughput: the vmapped scan chunk for M models against a naive loop, M = 1.
+
+    python experiments/bench_train.py                                   # full size (GPU)
+    python experiments/bench_train.py --models=1,4 --steps=20 --chunks=2 \
+        --num_train=4096 --baseline_steps=20                            # small, CPU
+
+Ours: ``train.train_chunk`` (a lax.scan of K = --steps steps, the models vmapped once,
+data on device, per-model shuffles), jitted with donation, for each --models M, each
+--impl (conv formulation: "lax" = lax.conv as flax.linen.Conv, "matmul" = patches +
+einsum) and each --dtype (compute; parameters stay float32). Baseline: a Python loop
+that calls one jitted single-model ``train.train_step`` per batch (M = 1, "lax",
+float32, the batch gathered from the device array each step): the plain Flax version.
+
+FLOPs per sample per step: analytic (forward multiply-adds x 2, x 3 for forward +
+backward) and XLA's cost_analysis of one jitted single-model step divided by the batch.
+Samples/s count every model (M x B x steps / s). Random data in [-1, 1]: the speed does
+not depend on the values. Prints one line per measurement, then a table.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import platform
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+from absl import app, flags
+
+sys.path.insert(0, ".")  # run from the repository root: configs/ is not a package
+from configs import default  # noqa: E402
+
+from dvae_jax import models, train  # noqa: E402
+
+_MODELS = flags.DEFINE_list("models", ["1", "4", "16", "64"], "Model counts M.")
+_STEPS = flags.DEFINE_integer("steps", 500, "K, steps per scan chunk.")
+_CHUNKS = flags.DEFINE_integer("chunks", 3, "Timed chunks per measurement (after one warm-up).")
+_DTYPE = flags.DEFINE_list("dtype", ["float32", "bfloat16"], "Compute dtypes.")
+_IMPL = flags.DEFINE_list("impl", ["lax", "matmul"], "Conv formulations (models.CONV_IMPLS).")
+_BATCH = flags.DEFINE_integer("batch", 128, "Batch per model.")
+_NUM_TRAIN = flags.DEFINE_integer("num_train", 884_736, "Train tasks on device (full split).")
+_BASELINE_STEPS = flags.DEFINE_integer("baseline_steps", 500, "Timed steps of the naive loop.")
+
+
+def forward_macs(config) -> int:
+    """Multiply-adds of one forward pass of one sample (convs, transposed convs, dense)."""
+    m, t, j = config.model, config.data.num_points, 4
+    chans, k, h, lat = tuple(m.channels), m.kernel_size, m.hidden_dim, m.latent_dim
+    macs, c_in, length = 0, j, t
+    for c in chans:  # stride 2: T/2 outputs, k C_in C_out each
+        length //= 2
+        macs += length * k * c_in * c
+        c_in = c
+    flat = length * chans[-1]
+    macs += flat * h + h * 2 * lat  # encoder dense layers
+    macs += lat * h + h * flat  # decoder dense layers
+    for c in (*reversed(chans[:-1]), j):  # each input row meets all k taps
+        macs += length * k * c_in * c
+        length, c_in = length * 2, c
+    return macs
+
+
+def _config(impl, dtype, batch):
+    config = default.get_config()
+    config.model.conv_impl, config.dtype, config.batch_size = impl, dtype, batch
+    return config
+
+
+def _xla_flops_per_sample(config) -> float:
+    model = models.from_config(config)
+    state = train.create_train_state(config, jax.random.key(0))
+    hp = {"beta": jnp.float32(1.0), "rec_sigma": jnp.float32(0.01),
+          "learning_rate": jnp.float32(1e-3)}
+    x = jnp.zeros((config.batch_size, config.data.num_points, 4))
+    step = jax.jit(functools.partial(train.train_step, model=model, objective="beta_vae"))
+    cost = step.lower(state, hp, x, jax.random.key(0)).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list | tuple) else cost
+    return float(cost.get("flops", math.nan)) / config.batch_size if cost else math.nan
+
+
+def bench_ours(config, num_models, train_x, steps, chunks) -> float:
+    """Samples/s of train_chunk over all models."""
+    config.betas, config.num_seeds = (1.0,), num_models
+    table = train.model_table(config)
+    keys = train.model_keys(config, table)
+    states = train.init_states(config, keys)
+    hp = train.model_hparams(config, table)
+    spe = train_x.shape[0] // config.batch_size
+    setup = train.Setup(models.from_config(config), "beta_vae", config.batch_size, spe,
+                        min(steps, spe))
+    fn = jax.jit(train.train_chunk, static_argnames="setup", donate_argnums=0)
+    k = setup.steps_per_chunk
+    big = jnp.int32(2**30)
+    states, _ = fn(states, hp, train_x, keys, jnp.int32(0), big, setup=setup)
+    jax.block_until_ready(states)
+    t0 = time.perf_counter()
+    for c in range(chunks):
+        states, metrics = fn(states, hp, train_x, keys, jnp.int32((c + 1) * k), big, setup=setup)
+    jax.block_until_ready((states, metrics))
+    return num_models * config.batch_size * k * chunks / (time.perf_counter() - t0)
+
+
+def bench_naive(config, train_x, steps) -> float:
+    """Samples/s of a Python loop over one jitted single-model step (batch gathered each step)."""
+    model = models.from_config(config)
+    state = train.create_train_state(config, jax.random.key(0))
+    hp = {"beta": jnp.float32(1.0), "rec_sigma": jnp.float32(config.rec_sigma),
+          "learning_rate": jnp.float32(config.learning_rate)}
+    step = jax.jit(functools.partial(train.train_step, model=model, objective="beta_vae"),
+                   donate_argnums=0)
+    take = jax.jit(lambda x, order, i: x[jax.lax.dynamic_slice_in_dim(order, i, config.batch_size)])
+    order = jax.random.permutation(jax.random.key(1), train_x.shape[0]).astype(jnp.int32)
+    key = jax.random.key(2)
+    spe = train_x.shape[0] // config.batch_size
+    for i in range(2):  # compile
+        state, m = step(state, hp, take(train_x, order, i * config.batch_size), key)
+    jax.block_until_ready(state)
+    t0 = time.perf_counter()
+    for i in range(steps):
+        b = (i % spe) * config.batch_size
+        state, m = step(state, hp, take(train_x, order, b), jax.random.fold_in(key, i))
+    jax.block_until_ready((state, m))
+    return config.batch_size * steps / (time.perf_counter() - t0)
+
+
+def main(argv):
+    del argv
+    dev = jax.devices()[0]
+    print(f"device: {dev.device_kind} ({jax.default_backend()}), jax {jax.__version__}, "
+          f"python {platform.python_version()}")
+    base = default.get_config()
+    t, b = base.data.num_points, _BATCH.value
+    train_x = jax.random.uniform(jax.random.key(0), (_NUM_TRAIN.value, t, 4), jnp.float32, -1, 1)
+    analytic = 3 * 2 * forward_macs(base)
+    print(f"analytic FLOPs/sample/step: {analytic / 1e6:.2f} M (3 x 2 x {forward_macs(base)} MACs)")
+
+    naive = bench_naive(_config("lax", "float32", b), train_x, _BASELINE_STEPS.value)
+    print(f"naive loop (M=1, lax, float32): {naive:.4g} samples/s, {naive / b:.1f} steps/s")
+
+    rows = []
+    for impl in _IMPL.value:
+        for dtype in _DTYPE.value:
+            xla = _xla_flops_per_sample(_config(impl, dtype, b))
+            for num_models in (int(m) for m in _MODELS.value):
+                rate = bench_ours(_config(impl, dtype, b), num_models, train_x,
+                                  _STEPS.value, _CHUNKS.value)
+                rows.append((impl, dtype, num_models, rate, xla))
+                print(f"{impl:6s} {dtype:8s} M={num_models:3d}: {rate:.4g} samples/s "
+                      f"({rate / naive:.2f}x naive), {rate * analytic / 1e12:.3f} TFLOP/s",
+                      flush=True)
+
+    print()
+    print(f"| impl | dtype | M | samples/s | x naive | steps/s per model | TFLOP/s | "
+          f"XLA MFLOP/sample |  (naive: {naive:.4g} samples/s; analytic "
+          f"{analytic / 1e6:.2f} MFLOP/sample)")
+    print("|---|---|---|---|---|---|---|---|")
+    for impl, dtype, num_models, rate, xla in rows:
+        print(f"| {impl} | {dtype} | {num_models} | {rate:.4g} | {rate / naive:.2f} | "
+              f"{rate / num_models / b:.0f} | {rate * analytic / 1e12:.3f} | {xla / 1e6:.2f} |")
+    best = max(rows, key=lambda r: r[3])
+    print(f"best: {best[0]} {best[1]} M={best[2]}: {best[3]:.4g} samples/s = "
+          f"{best[3] / naive:.2f}x naive")
+
+
+if __name__ == "__main__":
+    app.run(main)

@@ -1,0 +1,196 @@
+"""The training loop on the tiny config: vmap, tracing, resume, extension, NaN, bad configs.
+
+The tiny run: 24 train tasks, batch 8 -> 3 steps per epoch, chunks of 2 steps, 3 epochs =
+9 steps = 5 chunks, the last one partial; betas (1, 5, 10) x 1 seed, so M = 3. The
+uninterrupted run is computed once (module fixture) and the other runs compare to it;
+runs with the same shapes share one compiled chunk.
+"""
+
+import functools
+import time
+
+import chex
+import jax
+import numpy as np
+import pytest
+
+from configs import tiny
+from dvae_jax import checkpoint, log, objectives, train
+from dvae_jax.errors import ConfigError
+
+
+@pytest.fixture(autouse=True)
+def _fresh_trace_counter():
+    chex.clear_trace_counter()
+    yield
+    chex.clear_trace_counter()
+
+
+def _counted(counter: list):
+    """train.train_chunk, counting its traces and failing on a second one (chex)."""
+    real = train.train_chunk
+
+    @functools.wraps(real)
+    def chunk(*args, **kwargs):
+        counter.append(1)
+        return real(*args, **kwargs)
+
+    return chex.assert_max_traces(chunk, n=1)
+
+
+def _host(tree):
+    return jax.tree.map(np.asarray, jax.device_get(tree))
+
+
+def _assert_trees_equal(a, b):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.fixture(scope="module")
+def full(tmp_path_factory):
+    """The uninterrupted tiny run, with the chunk's traces counted."""
+    workdir = str(tmp_path_factory.mktemp("full"))
+    traces = []
+    chex.clear_trace_counter()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(train, "train_chunk", _counted(traces))
+        states, table = train.train(tiny.get_config(), workdir)
+    return {"states": _host(states), "table": table, "workdir": workdir, "traces": len(traces)}
+
+
+def test_chunk_traces_once(full):
+    steps = sorted({r["step"] for r in log.read_metrics(full["workdir"])})
+    assert steps == [2, 4, 6, 8, 9]  # 5 chunks, the last partial
+    assert full["traces"] == 1
+
+
+def test_every_state_leaf_has_the_model_axis(full):
+    for leaf in jax.tree.leaves(full["states"]):
+        assert leaf.shape[0] == 3
+    assert full["states"].step.dtype == np.int32
+    np.testing.assert_array_equal(full["states"].step, [9, 9, 9])
+    assert [(m["index"], m["beta"], m["seed"]) for m in full["table"]] == [
+        (0, 1.0, 0),
+        (1, 5.0, 0),
+        (2, 10.0, 0),
+    ]
+
+
+def test_models_table_and_params_from_workdir(full):
+    model, params, table = train.load_trained(tiny.get_config(), full["workdir"])
+    assert table == full["table"] and model.latent_dim == 4
+    _assert_trees_equal(_host(params), full["states"].params)
+
+
+def test_vmapped_model_equals_its_single_run(full, tmp_path):
+    config = tiny.get_config()
+    config.betas = (5.0,)
+    single, _ = train.train(config, str(tmp_path))
+    for got, want in zip(
+        jax.tree.leaves(full["states"].params), jax.tree.leaves(_host(single.params)), strict=True
+    ):
+        np.testing.assert_allclose(got[1], want[0], rtol=1e-5, atol=1e-6)
+
+
+def test_models_sharing_a_seed_id_share_their_init():
+    config = tiny.get_config()
+    config.betas, config.num_seeds = (1.0, 5.0), 2  # models (1,0) (1,1) (5,0) (5,1)
+    table = train.model_table(config)
+    assert [(m["beta"], m["seed"]) for m in table] == [(1.0, 0), (1.0, 1), (5.0, 0), (5.0, 1)]
+    params = jax.tree.leaves(_host(train.init_states(config, train.model_keys(config, table))))
+    for p in params:
+        np.testing.assert_array_equal(p[0], p[2])
+        np.testing.assert_array_equal(p[1], p[3])
+    assert any(not np.array_equal(p[0], p[1]) for p in params)
+
+
+def test_loss_falls(full):
+    rows = log.read_metrics(full["workdir"])
+    for m in range(3):
+        loss = [r["loss"] for r in rows if r["model"] == m]
+        assert loss[-1] < 0.7 * loss[0], loss  # 44e3 -> 26e3 nats in 9 steps
+
+
+def test_resume_after_interruption_equals_uninterrupted(full, tmp_path, monkeypatch):
+    workdir = str(tmp_path)
+    real_save, saves = checkpoint.save, []
+
+    def save_then_die(*args, **kwargs):
+        real_save(*args, **kwargs)
+        saves.append(args[1])
+        if len(saves) == 2:
+            raise KeyboardInterrupt("simulated kill after the second checkpoint")
+
+    monkeypatch.setattr(checkpoint, "save", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        train.train(tiny.get_config(), workdir)
+    assert saves == [2, 4]
+    monkeypatch.setattr(checkpoint, "save", real_save)
+    states, _ = train.train(tiny.get_config(), workdir)
+    _assert_trees_equal(_host(states), full["states"])
+    assert log.read_metrics(workdir) == log.read_metrics(full["workdir"])
+
+
+def test_raising_num_epochs_continues_the_run(full, tmp_path):
+    config = tiny.get_config()
+    config.num_epochs = 1  # 3 steps: stops mid-chunk, so later chunk boundaries shift
+    short, _ = train.train(config, str(tmp_path))
+    np.testing.assert_array_equal(short.step, [3, 3, 3])
+    config.num_epochs = 3
+    states, _ = train.train(config, str(tmp_path))
+    _assert_trees_equal(_host(states), full["states"])
+    again, _ = train.train(config, str(tmp_path))  # finished: nothing more to do
+    _assert_trees_equal(_host(again), full["states"])
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (lambda c: setattr(c, "betas", (1.0, -2.0)), "beta = -2.0"),
+        (lambda c: setattr(c.model, "latent_dim", 0), "latent_dim"),
+        (lambda c: setattr(c, "batch_size", 25), "exceeds the 24 tasks"),
+        (lambda c: setattr(c.data, "num_points", 18), "divisible"),
+        (lambda c: setattr(c, "num_seeds", 0), "num_seeds"),
+        (lambda c: setattr(c, "rec_sigma", 0.0), "rec_sigma"),
+        (lambda c: setattr(c, "dtype", "float16"), "dtype"),
+        (lambda c: setattr(c, "objective", "vae"), "objective"),
+    ],
+)
+def test_bad_config_raises_before_compiling(change, match, tmp_path, monkeypatch):
+    traces = []
+    monkeypatch.setattr(train, "train_chunk", _counted(traces))
+    config = tiny.get_config()
+    change(config)
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=match):
+        train.train(config, str(tmp_path / "run"))
+    assert time.perf_counter() - t0 < 5.0
+    assert traces == [] and not (tmp_path / "run").exists()
+
+
+def test_nan_stops_the_run_naming_the_model(tmp_path, monkeypatch):
+    workdir = str(tmp_path)
+    config = tiny.get_config()
+    config.num_epochs = 1
+    train.train(config, workdir)  # a good checkpoint at step 3
+
+    real = objectives.loss_fn
+
+    def nan_for_beta5(objective, hp, x, out, step=None):
+        loss, aux = real(objective, hp, x, out, step)
+        return jax.numpy.where(hp["beta"] == 5.0, jax.numpy.nan, loss), aux
+
+    monkeypatch.setattr(objectives, "loss_fn", nan_for_beta5)
+    config.num_epochs = 2
+    config.steps_per_chunk = 1  # a new trace, so the patched loss is compiled in
+    try:
+        with pytest.raises(FloatingPointError, match=r"step 3 .*model 1 \(beta=5.0, seed=0\)"):
+            train.train(config, workdir)
+    finally:
+        jax.clear_caches()  # do not leave the patched program in the jit cache
+    mngr = checkpoint.manager(workdir, 3)
+    assert max(mngr.all_steps()) == 3  # the bad state was not saved
+    mngr.close()
+    _, params, _ = train.load_trained(config, workdir)
+    assert all(np.isfinite(p).all() for p in jax.tree.leaves(_host(params)))
