@@ -98,7 +98,18 @@ def get_config() -> ml_collections.ConfigDict:
 
     # --- disentanglement metrics -------------------------------------------------------
     config.metrics = ml_collections.ConfigDict()
-    # [metrics section]
+    # [metrics section] dvae_jax.metrics.compute_all(represent, sizes, key, **config.metrics)
+    # takes exactly these fields; defaults are disentanglement_lib's study settings.
+    metrics = config.metrics
+    metrics.num_train = 10000  # points per metric (beta-VAE points, FactorVAE votes)
+    metrics.num_test = 5000  # test / eval points (votes)
+    metrics.num_bins = 20  # histogram bins of MIG, JEMMIG, modularity (max MIG 0.902)
+    metrics.batch_size = 64  # pairs per beta-VAE point, points per FactorVAE vote
+    metrics.num_variance_estimate = 10000  # FactorVAE global variance points
+    metrics.prune_threshold = 0.05  # FactorVAE: dims with std below this are inactive
+    metrics.represent_batch = 8192  # max rows per call of the representation function
+    metrics.gbt_block = 64  # DCI tree search block (speed only, results unchanged)
+    metrics.dci_classifier = "gbt"  # "gbt" (ours, exact) or "sklearn" (the library's)
 
     # --- MJX replay (DESIGN 7) ----------------------------------------------------------
     config.replay = replay = ml_collections.ConfigDict()

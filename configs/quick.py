@@ -3,8 +3,12 @@
     python -m dvae_jax.main --config=configs/quick.py --workdir=runs/quick
 
 The paper's network on a reduced grid (4 shapes x 3 scales x 10 orientations x 16 x 16
-positions = 30,720 tasks of 64 waypoints), beta in (1, 10) x 1 seed, 10 epochs.
-Measured on the 2-core CPU: see the docstring's last line (updated by hand).
+positions = 30,720 tasks of 64 waypoints), beta in (1, 10) x 1 seed, 10 epochs, and an
+evaluation on smaller metric samples.
+
+Measured 2026-12-13 on the shared 2-core CPU (jax 0.10.2): 5 min 13 s in all, of which
+training 3 min (~3.5e3 samples/s) and evaluation 2 min 11 s. Expected result: training
+MSE ~5e-5 (beta 1) and ~6e-5 (beta 10) in normalised joint units, KL ~35 and ~14 nats.
 """
 
 from configs import default
@@ -21,4 +25,9 @@ def get_config():
     config.checkpoint_every_chunks = 10
     config.mig_every_epochs = 2
     config.mig_num_samples = 5000
+    # Evaluation sized for the CPU: the metric suite (DCI's boosted trees above all) on
+    # 2,000 / 1,000 points instead of disentanglement_lib's 10,000 / 5,000.
+    config.eval.num_test_tasks = 300
+    config.eval.metric_num_train = 2000
+    config.eval.metric_num_test = 1000
     return config

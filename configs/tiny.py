@@ -26,6 +26,6 @@ def get_config():
     config.num_epochs = 3
     config.steps_per_chunk = 2
     config.checkpoint_every_chunks = 1
-    config.mig_every_epochs = 0
-    config.mig_num_samples = 32
+    config.mig_every_epochs = 1
+    config.mig_num_samples = 32  # all tasks
     return config

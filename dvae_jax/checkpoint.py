@@ -1,5 +1,6 @@
 """Orbax checkpoints of the stacked train states in ``workdir/checkpoints``.
 
+``workdir/config.json`` is the config of the latest run (:func:`write_config`).
 Each checkpoint (named by the optimiser step) holds two items:
 
 - ``state``: the TrainState pytree with the model axis M in front of every leaf
@@ -14,10 +15,12 @@ CheckpointManagerOptions, args.Composite/StandardSave/StandardRestore/JsonSave/J
 
 from __future__ import annotations
 
+import json
 import os
 
 import jax
 import orbax.checkpoint as ocp
+from absl import logging
 
 from dvae_jax.errors import ConfigError
 
@@ -43,6 +46,30 @@ def _jsonable(x):
     if isinstance(x, list | tuple):
         return [_jsonable(v) for v in x]
     return x
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def write_config(config, workdir: str) -> None:
+    """Writes ``workdir/config.json``, logging the fields that differ from the last run's."""
+    path = os.path.join(workdir, "config.json")
+    new = json.loads(config.to_json_best_effort())
+    if os.path.exists(path):
+        with open(path) as f:
+            old = _flat(json.load(f))
+        changed = {k: (old.get(k), v) for k, v in _flat(new).items() if old.get(k) != v}
+        if changed:
+            logging.warning("config changed since the last run in %s: %s", workdir, changed)
+    with open(path, "w") as f:
+        json.dump(new, f, indent=2, sort_keys=True)
 
 
 def manager(workdir: str, keep: int) -> ocp.CheckpointManager:

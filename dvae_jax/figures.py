@@ -39,9 +39,16 @@ def _beta_colours(betas):
     return {b: cmap(i / max(1, len(uniq) - 1) * 0.85) for i, b in enumerate(uniq)}
 
 
+def _seed_std(v):
+    """Std over seeds as in report.by_beta: ddof = 1, 0 for a single seed; NaNs ignored."""
+    v = np.asarray(v, np.float64)
+    v = v[np.isfinite(v)]
+    return float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
+
+
 def fig5_tradeoff(models, path: str) -> str:
     """Rec_loss vs MIG: models = report entries with beta, seed, rec_loss, mig."""
-    fig, axes = plots.new_figure(1, 1, panel_inches=4.5)
+    fig, axes = plots.new_figure(1, 1, panel_inches=5.0)
     ax = axes[0, 0]
     colours = _beta_colours([m["beta"] for m in models])
     mig = np.asarray([m.get("mig", math.nan) for m in models], np.float64)
@@ -62,8 +69,8 @@ def fig5_tradeoff(models, path: str) -> str:
         ax.errorbar(
             np.nanmean(x),
             np.mean(y),
-            xerr=np.nanstd(x),
-            yerr=np.std(y),
+            xerr=_seed_std(x),
+            yerr=_seed_std(y),
             fmt="D",
             color=colour,
             ms=8,

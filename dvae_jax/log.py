@@ -96,18 +96,20 @@ class Progress:
 def progress_line(step, num_steps, epoch, samples_per_s, eta_s, means: dict) -> None:
     """One absl INFO line: progress, throughput, ETA and the loss range over models."""
     loss = np.asarray(means["loss"])
+    # NaN until a second chunk has run (the first one includes compilation).
+    rate = "?" if math.isnan(samples_per_s) else f"{samples_per_s:.3g}"
     if math.isnan(eta_s):
         eta = "?"
     else:
         eta = f"{int(eta_s // 3600)}:{int(eta_s % 3600 // 60):02d}:{int(eta_s % 60):02d}"
     logging.info(
-        "step %d/%d (%.1f%%) epoch %.2f | %.3g samples/s | ETA %s | loss %.4g..%.4g "
+        "step %d/%d (%.1f%%) epoch %.2f | %s samples/s | ETA %s | loss %.4g..%.4g "
         "rec %.4g kl %.4g (means over %d models)",
         step,
         num_steps,
         100.0 * step / max(num_steps, 1),
         epoch,
-        samples_per_s,
+        rate,
         eta,
         loss.min(),
         loss.max(),

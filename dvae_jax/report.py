@@ -34,7 +34,7 @@ TABLE3_ROWS = (
     ("dci_disentanglement", "DCI disentanglement"),
     ("dci_completeness", "DCI completeness"),
     ("dci_informativeness", "DCI informativeness"),
-    ("jemmig", "JEMMIG"),
+    ("jemmig", "JEMMIG (1 − normalised; higher = better)"),
     ("beta_vae", "βVAE score"),
     ("factor_vae", "FactorVAE score"),
 )

@@ -138,9 +138,12 @@ def ik(xyz, yaw=0.0, robot: Scara = Scara()):
     c2 = (x * x + y * y - a1 * a1 - a2 * a2) / (2.0 * a1 * a2)
     reachable = jnp.abs(c2) <= 1.0
     c2 = jnp.clip(c2, -1.0, 1.0)
-    t2 = jnp.arctan2(jnp.sqrt(1.0 - c2 * c2), c2)
-    t1 = jnp.arctan2(y, x) - jnp.arctan2(a2 * jnp.sin(t2), a1 + a2 * jnp.cos(t2))
-    t1 = jnp.arctan2(jnp.sin(t1), jnp.cos(t1))  # wrap to (-pi, pi]
+    s2 = jnp.sqrt(1.0 - c2 * c2)
+    t2 = jnp.arctan2(s2, c2)
+    # theta1 = atan2(y, x) - atan2(v, u), as one atan2 of the rotated target: already in
+    # (-pi, pi], and one transcendental fewer.
+    u, v = a1 + a2 * c2, a2 * s2
+    t1 = jnp.arctan2(y * u - x * v, x * u + y * v)
     t4 = t1 + t2 - jnp.asarray(yaw, dtype=xyz.dtype)
     return jnp.stack([t1, t2, -z, t4], axis=-1), reachable
 

@@ -27,7 +27,6 @@ import dataclasses
 import functools
 import importlib
 import importlib.util
-import json
 import math
 import os
 import types
@@ -224,6 +223,12 @@ def abstract_states(config, num_models: int):
 # --- config checks --------------------------------------------------------------------
 
 
+_AT_LEAST_ONE = (
+    "num_seeds batch_size num_epochs steps_per_chunk keep log_every_chunks "
+    "checkpoint_every_chunks mig_num_samples"
+).split()
+
+
 def validate_config(config) -> tuple[np.ndarray, np.ndarray]:
     """Raises ConfigError listing every bad field; nothing is built or compiled.
 
@@ -240,10 +245,11 @@ def validate_config(config) -> tuple[np.ndarray, np.ndarray]:
     need(betas, f"betas must be a non-empty tuple of floats, got {config.betas!r}")
     for b in betas or ():
         need(math.isfinite(float(b)) and float(b) >= 0.0, f"beta = {b} must be finite, >= 0")
-    need(config.objective in objectives.OBJECTIVES,
-         f"objective = {config.objective!r} not in {objectives.OBJECTIVES}")
-    for name in ("num_seeds", "batch_size", "num_epochs", "steps_per_chunk", "keep",
-                 "log_every_chunks", "checkpoint_every_chunks", "mig_num_samples"):
+    need(
+        config.objective in objectives.OBJECTIVES,
+        f"objective = {config.objective!r} not in {objectives.OBJECTIVES}",
+    )
+    for name in _AT_LEAST_ONE:
         need(int(config[name]) >= 1, f"{name} = {config[name]} must be >= 1")
     need(int(config.mig_every_epochs) >= 0, "mig_every_epochs must be >= 0 (0 = never)")
     for name in ("rec_sigma", "learning_rate"):
@@ -260,37 +266,17 @@ def validate_config(config) -> tuple[np.ndarray, np.ndarray]:
         train_idx, test_idx = data.split_indices(
             grid.num_tasks, config.data.test_fraction, config.data.split_seed
         )
-        need(len(train_idx) >= int(config.batch_size), f"batch_size = {config.batch_size} "
-             f"exceeds the {len(train_idx)} tasks of the train split")
+        need(
+            len(train_idx) >= int(config.batch_size),
+            f"batch_size = {config.batch_size} "
+            f"exceeds the {len(train_idx)} tasks of the train split",
+        )
     except ValueError as e:
         problems.append(str(e))
         train_idx = test_idx = None
     if problems:
         raise ConfigError("Bad config: " + "; ".join(problems) + ".")
     return train_idx, test_idx
-
-
-def _flat(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def _write_config(config, workdir: str) -> None:
-    path = os.path.join(workdir, "config.json")
-    new = json.loads(config.to_json_best_effort())
-    if os.path.exists(path):
-        with open(path) as f:
-            old = _flat(json.load(f))
-        changed = {k: (old.get(k), v) for k, v in _flat(new).items() if old.get(k) != v}
-        if changed:
-            logging.warning("config changed since the last run in %s: %s", workdir, changed)
-    with open(path, "w") as f:
-        json.dump(new, f, indent=2, sort_keys=True)
 
 
 # --- the loop -------------------------------------------------------------------------
@@ -312,6 +298,26 @@ def _find_mig():
     if isinstance(fn, types.ModuleType):
         fn = getattr(fn, "mig", None)
     return fn if callable(fn) else None
+
+
+def _mig_probe(config, dataset, model):
+    """``params [M, ...] -> MIG [M]`` of the encoder mean on a fixed random subset of the
+    full grid, or None (with a warning) while dvae_jax.metrics has no mig."""
+    mig_fn = _find_mig()
+    if mig_fn is None:
+        logging.warning("mig_every_epochs > 0 but dvae_jax.metrics has no mig yet: no MIG.")
+        return None
+    n = dataset.joints.shape[0]
+    key = jax.random.fold_in(jax.random.key(int(config.seed)), MIG_TAG)
+    pick = jax.random.choice(key, n, (min(int(config.mig_num_samples), n),), replace=False)
+    x, factors = dataset.joints[pick], np.asarray(dataset.factors[pick])
+
+    def probe(params):
+        num_models = jax.tree.leaves(params)[0].shape[0]
+        one = [jax.tree.map(lambda a, m=m: a[m], params) for m in range(num_models)]
+        return np.asarray([mig_fn(np.asarray(_encode_mean(model, p, x)), factors) for p in one])
+
+    return probe
 
 
 def _check_finite(loss, start: int, table: list[dict], spe: int) -> None:
@@ -339,16 +345,15 @@ def train(config, workdir: str):
     """
     train_idx, _ = validate_config(config)
     os.makedirs(workdir, exist_ok=True)
-    _write_config(config, workdir)
+    checkpoint.write_config(config, workdir)
     robot = robot_lib.Scara.from_config(config.robot)
     dataset = data.build_dataset(config.data, robot)
     train_x = dataset.joints[jnp.asarray(train_idx)]
     table = model_table(config)
     num_models, bsz = len(table), int(config.batch_size)
     spe = len(train_idx) // bsz
-    # Chunks never span more than two epochs; the result does not depend on the length.
-    setup = Setup(models.from_config(config), config.objective, bsz, spe,
-                  min(int(config.steps_per_chunk), spe))
+    model, k = models.from_config(config), int(config.steps_per_chunk)
+    setup = Setup(model, config.objective, bsz, spe, k)
     hp, keys = model_hparams(config, table), model_keys(config, table)
 
     mngr = checkpoint.manager(workdir, int(config.keep))
@@ -357,19 +362,15 @@ def train(config, workdir: str):
     if states is None:
         states = init_states(config, keys)
     num_steps = int(config.num_epochs) * spe
-    logging.info("%d models (%s), %d train tasks, %d steps/epoch; step %d of %d",
-                 num_models, "; ".join(f"beta={m['beta']} seed={m['seed']}" for m in table),
-                 len(train_idx), spe, step, num_steps)
+    grid = "; ".join(f"beta={m['beta']} seed={m['seed']}" for m in table)
+    logging.info(
+        "%d models (%s), %d train tasks, %d steps/epoch", num_models, grid, len(train_idx), spe
+    )
+    logging.info("step %d of %d, chunks of %d steps", step, num_steps, k)
 
-    mig_fn, every = _find_mig(), int(config.mig_every_epochs)
-    if every and mig_fn is None:
-        logging.warning("mig_every_epochs = %d but dvae_jax.metrics.mig is missing: no MIG.", every)
-        every = 0
-    if every:
-        n = min(int(config.mig_num_samples), dataset.joints.shape[0])
-        pick = jax.random.choice(jax.random.fold_in(jax.random.key(int(config.seed)), MIG_TAG),
-                                 dataset.joints.shape[0], (n,), replace=False)
-        mig_x, mig_factors = dataset.joints[pick], np.asarray(dataset.factors[pick])
+    every = int(config.mig_every_epochs)
+    mig = _mig_probe(config, dataset, setup.model) if every else None
+    every = every if mig else 0
 
     chunk_fn = jax.jit(train_chunk, static_argnames="setup", donate_argnums=0)
     writer = log.MetricsWriter(workdir, step)
@@ -378,20 +379,19 @@ def train(config, workdir: str):
     try:
         while step < num_steps:
             end = min(step + setup.steps_per_chunk, num_steps)
-            states, metrics = chunk_fn(states, hp, train_x, keys, jnp.int32(step),
-                                       jnp.int32(end), setup=setup)
+            states, metrics = chunk_fn(
+                states, hp, train_x, keys, jnp.int32(step), jnp.int32(end), setup=setup
+            )
             metrics = {k: v[: end - step] for k, v in jax.device_get(metrics).items()}
             _check_finite(metrics["loss"], step, table, spe)
             pending.append(metrics)
             prev, step, chunks = step, end, chunks + 1
-            extra = {}
-            if every and (step // spe) // every > (prev // spe) // every:
-                codes = [np.asarray(_encode_mean(setup.model, jax.tree.map(lambda a: a[m],
-                         states.params), mig_x)) for m in range(num_models)]
-                extra["mig"] = np.asarray([mig_fn(c, mig_factors) for c in codes])
+            crossed = every and (step // spe) // every > (prev // spe) // every
+            extra = {"mig": mig(states.params)} if crossed else {}
             if chunks % int(config.log_every_chunks) == 0 or step == num_steps or extra:
-                means = {k: np.concatenate([p[k] for p in pending]).mean(axis=0)
-                         for k in pending[0]}
+                means = {
+                    k: np.concatenate([p[k] for p in pending]).mean(axis=0) for k in pending[0]
+                }
                 writer.write(log.chunk_rows(step, step / spe, table, means, extra))
                 rate, eta = progress.update(step)
                 log.progress_line(step, num_steps, step / spe, rate, eta, means)

@@ -31,7 +31,6 @@ from absl import app, flags
 
 sys.path.insert(0, ".")  # run from the repository root: configs/ is not a package
 from configs import default  # noqa: E402
-
 from dvae_jax import models, train  # noqa: E402
 
 _MODELS = flags.DEFINE_list("models", ["1", "4", "16", "64"], "Model counts M.")
@@ -71,8 +70,11 @@ def _config(impl, dtype, batch):
 def _xla_flops_per_sample(config) -> float:
     model = models.from_config(config)
     state = train.create_train_state(config, jax.random.key(0))
-    hp = {"beta": jnp.float32(1.0), "rec_sigma": jnp.float32(0.01),
-          "learning_rate": jnp.float32(1e-3)}
+    hp = {
+        "beta": jnp.float32(1.0),
+        "rec_sigma": jnp.float32(0.01),
+        "learning_rate": jnp.float32(1e-3),
+    }
     x = jnp.zeros((config.batch_size, config.data.num_points, 4))
     step = jax.jit(functools.partial(train.train_step, model=model, objective="beta_vae"))
     cost = step.lower(state, hp, x, jax.random.key(0)).compile().cost_analysis()
@@ -88,8 +90,9 @@ def bench_ours(config, num_models, train_x, steps, chunks) -> float:
     states = train.init_states(config, keys)
     hp = train.model_hparams(config, table)
     spe = train_x.shape[0] // config.batch_size
-    setup = train.Setup(models.from_config(config), "beta_vae", config.batch_size, spe,
-                        min(steps, spe))
+    setup = train.Setup(
+        models.from_config(config), "beta_vae", config.batch_size, spe, min(steps, spe)
+    )
     fn = jax.jit(train.train_chunk, static_argnames="setup", donate_argnums=0)
     k = setup.steps_per_chunk
     big = jnp.int32(2**30)
@@ -106,10 +109,14 @@ def bench_naive(config, train_x, steps) -> float:
     """Samples/s of a Python loop over one jitted single-model step (batch gathered each step)."""
     model = models.from_config(config)
     state = train.create_train_state(config, jax.random.key(0))
-    hp = {"beta": jnp.float32(1.0), "rec_sigma": jnp.float32(config.rec_sigma),
-          "learning_rate": jnp.float32(config.learning_rate)}
-    step = jax.jit(functools.partial(train.train_step, model=model, objective="beta_vae"),
-                   donate_argnums=0)
+    hp = {
+        "beta": jnp.float32(1.0),
+        "rec_sigma": jnp.float32(config.rec_sigma),
+        "learning_rate": jnp.float32(config.learning_rate),
+    }
+    step = jax.jit(
+        functools.partial(train.train_step, model=model, objective="beta_vae"), donate_argnums=0
+    )
     take = jax.jit(lambda x, order, i: x[jax.lax.dynamic_slice_in_dim(order, i, config.batch_size)])
     order = jax.random.permutation(jax.random.key(1), train_x.shape[0]).astype(jnp.int32)
     key = jax.random.key(2)
@@ -128,8 +135,10 @@ def bench_naive(config, train_x, steps) -> float:
 def main(argv):
     del argv
     dev = jax.devices()[0]
-    print(f"device: {dev.device_kind} ({jax.default_backend()}), jax {jax.__version__}, "
-          f"python {platform.python_version()}")
+    print(
+        f"device: {dev.device_kind} ({jax.default_backend()}), jax {jax.__version__}, "
+        f"python {platform.python_version()}"
+    )
     base = default.get_config()
     t, b = base.data.num_points, _BATCH.value
     train_x = jax.random.uniform(jax.random.key(0), (_NUM_TRAIN.value, t, 4), jnp.float32, -1, 1)
@@ -144,24 +153,33 @@ def main(argv):
         for dtype in _DTYPE.value:
             xla = _xla_flops_per_sample(_config(impl, dtype, b))
             for num_models in (int(m) for m in _MODELS.value):
-                rate = bench_ours(_config(impl, dtype, b), num_models, train_x,
-                                  _STEPS.value, _CHUNKS.value)
+                rate = bench_ours(
+                    _config(impl, dtype, b), num_models, train_x, _STEPS.value, _CHUNKS.value
+                )
                 rows.append((impl, dtype, num_models, rate, xla))
-                print(f"{impl:6s} {dtype:8s} M={num_models:3d}: {rate:.4g} samples/s "
-                      f"({rate / naive:.2f}x naive), {rate * analytic / 1e12:.3f} TFLOP/s",
-                      flush=True)
+                print(
+                    f"{impl:6s} {dtype:8s} M={num_models:3d}: {rate:.4g} samples/s "
+                    f"({rate / naive:.2f}x naive), {rate * analytic / 1e12:.3f} TFLOP/s",
+                    flush=True,
+                )
 
     print()
-    print(f"| impl | dtype | M | samples/s | x naive | steps/s per model | TFLOP/s | "
-          f"XLA MFLOP/sample |  (naive: {naive:.4g} samples/s; analytic "
-          f"{analytic / 1e6:.2f} MFLOP/sample)")
+    print(
+        f"| impl | dtype | M | samples/s | x naive | steps/s per model | TFLOP/s | "
+        f"XLA MFLOP/sample |  (naive: {naive:.4g} samples/s; analytic "
+        f"{analytic / 1e6:.2f} MFLOP/sample)"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for impl, dtype, num_models, rate, xla in rows:
-        print(f"| {impl} | {dtype} | {num_models} | {rate:.4g} | {rate / naive:.2f} | "
-              f"{rate / num_models / b:.0f} | {rate * analytic / 1e12:.3f} | {xla / 1e6:.2f} |")
+        print(
+            f"| {impl} | {dtype} | {num_models} | {rate:.4g} | {rate / naive:.2f} | "
+            f"{rate / num_models / b:.0f} | {rate * analytic / 1e12:.3f} | {xla / 1e6:.2f} |"
+        )
     best = max(rows, key=lambda r: r[3])
-    print(f"best: {best[0]} {best[1]} M={best[2]}: {best[3]:.4g} samples/s = "
-          f"{best[3] / naive:.2f}x naive")
+    print(
+        f"best: {best[0]} {best[1]} M={best[2]}: {best[3]:.4g} samples/s = "
+        f"{best[3] / naive:.2f}x naive"
+    )
 
 
 if __name__ == "__main__":

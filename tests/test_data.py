@@ -11,6 +11,7 @@ import json
 import math
 import pathlib
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -140,12 +141,18 @@ def test_outline_arc_lengths(name):
 def test_canvas_transform_hand_computed():
     cfg = _config().data
     # (25, 0) rotated 90 deg ccw -> (0, 25), halved -> (0, 12.5), moved by (10, -20).
-    p = data.canvas_transform(jnp.array([[25.0, 0.0]]), 0.5, math.pi / 2, jnp.array([10.0, -20.0]))
+    grid = data.TaskGrid.from_config(cfg)
+
+    @jax.jit
+    def transform(points, scale, angle, pos):
+        p = data.canvas_transform(points, scale, angle, pos)
+        xyz = data.canvas_to_robot(p, grid)
+        return p, xyz, data.robot_to_canvas(xyz, grid)
+
+    p, xyz, back = transform(jnp.array([[25.0, 0.0]]), 0.5, math.pi / 2, jnp.array([10.0, -20.0]))
     np.testing.assert_allclose(p, [[10.0, -7.5]], atol=1e-5)
-    np.testing.assert_allclose(data.canvas_to_robot(p, cfg), [[0.62, -0.015, -0.10]], atol=1e-7)
-    np.testing.assert_allclose(
-        data.robot_to_canvas(data.canvas_to_robot(p, cfg), cfg), p, atol=1e-4
-    )
+    np.testing.assert_allclose(xyz, [[0.62, -0.015, -0.10]], atol=1e-7)
+    np.testing.assert_allclose(back, p, atol=1e-4)
     # Task (square, scale 0.7, orientation 90 deg, pos_x 70, pos_y -70): its start point
     # is pos + 0.7 (0, 25) = (70, -52.5) canvas units, (0.74, -0.105, -0.1) m.
     xyz = data.task_paths(np.array([[1, 2, 10, 31, 0]]), cfg)

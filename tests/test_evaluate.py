@@ -265,6 +265,8 @@ def test_tiny_training_run_end_to_end(tmp_path):
     assert [m["beta"] for m in loaded["models"]] == [1.0, 5.0, 10.0]
     assert set(loaded["by_beta"]) == {"1", "5", "10"}
     assert all(m["rec_loss"] > 0 and m["accuracy_m"] > 0 for m in loaded["models"])
+    for k in evaluate.DISENTANGLEMENT_KEYS:  # the real metrics suite ran
+        assert all(m[k] is not None and 0.0 <= m[k] <= 1.0 for m in loaded["models"]), k
     assert len(rep["replay"]) == 3 and rep["replay"][0]["num_tasks"] == len(
         decoding.select_tasks(data.split_indices(32, 0.25, 0)[1], 1000, jax.random.key(0))
     )

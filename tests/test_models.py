@@ -100,8 +100,10 @@ def test_bfloat16_compute_keeps_float32_params_and_outputs():
     assert all(v.dtype == jnp.float32 for v in out.values())
     # The compute really is bfloat16: the first layer's output.
     jaxpr = jax.make_jaxpr(vae.apply)(shapes, x, jax.random.key(1))
-    assert any(str(e.primitive) == "dot_general" and e.outvars[0].aval.dtype == jnp.bfloat16
-               for e in jaxpr.jaxpr.eqns)
+    assert any(
+        str(e.primitive) == "dot_general" and e.outvars[0].aval.dtype == jnp.bfloat16
+        for e in jaxpr.jaxpr.eqns
+    )
 
 
 @pytest.mark.parametrize(

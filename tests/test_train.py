@@ -11,11 +11,14 @@ import time
 
 import chex
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from configs import tiny
-from dvae_jax import checkpoint, log, objectives, train
+from dvae_jax import checkpoint, data, log, models, objectives, train
+from dvae_jax import robot as robot_lib
+from dvae_jax.metrics.mig import mig
 from dvae_jax.errors import ConfigError
 
 
@@ -75,6 +78,21 @@ def test_every_state_leaf_has_the_model_axis(full):
         (1, 5.0, 0),
         (2, 10.0, 0),
     ]
+
+
+def test_mig_is_logged_every_epoch(full):
+    """The logged MIG equals metrics.mig on the encoder mean of all 32 tasks, recomputed."""
+    rows = log.read_metrics(full["workdir"])
+    assert sorted({r["step"] for r in rows if "mig" in r}) == [4, 6, 9]  # epochs 1, 2, 3
+    config = tiny.get_config()
+    dataset = data.build_dataset(config.data, robot_lib.Scara.from_config(config.robot))
+    vae = models.from_config(config)
+    for m in range(3):
+        params = jax.tree.map(lambda a, m=m: a[m], full["states"].params)
+        codes = vae.apply({"params": params}, dataset.joints, method=models.VAE.encode)[0]
+        want = mig(np.asarray(codes), np.asarray(dataset.factors))
+        got = [r["mig"] for r in rows if r["step"] == 9 and r["model"] == m]
+        np.testing.assert_allclose(got, [want], rtol=1e-6)
 
 
 def test_models_table_and_params_from_workdir(full):
@@ -194,3 +212,35 @@ def test_nan_stops_the_run_naming_the_model(tmp_path, monkeypatch):
     mngr.close()
     _, params, _ = train.load_trained(config, workdir)
     assert all(np.isfinite(p).all() for p in jax.tree.leaves(_host(params)))
+
+
+def test_data_order_is_a_fresh_permutation_per_model_and_epoch(monkeypatch):
+    """With a step that only reports its batch, the chunk's data path is visible: each
+    epoch a model sees 9 of the 10 tasks once, in its own order; seed ids share orders."""
+
+    def report_batch(state, hparams, batch, key, *, model, objective):
+        return state.replace(step=state.step + 1), {"loss": batch[:, 0, 0]}
+
+    monkeypatch.setattr(train, "train_step", report_batch)
+    n, bsz, spe, k = 10, 3, 3, 4  # one task dropped per epoch; chunks cross epochs
+    train_x = jnp.broadcast_to(jnp.arange(n, dtype=jnp.float32)[:, None, None], (n, 2, 1))
+    config = tiny.get_config()
+    table = [{"seed": s} for s in (0, 1, 0)]
+    keys = train.model_keys(config, table)
+    states = train.TrainState(step=jnp.zeros(3, jnp.int32), params=jnp.zeros(3), opt_state=())
+    setup = train.Setup(None, "none", bsz, spe, k)
+    chunk = jax.jit(train.train_chunk, static_argnames="setup")
+    seen = []
+    for start in (0, 4, 8):
+        end = min(start + k, 11)  # the last chunk stops after 3 of its 4 steps
+        states, metrics = chunk(states, {}, train_x, keys, start, end, setup=setup)
+        seen.append(np.asarray(metrics["loss"])[: end - start])
+    np.testing.assert_array_equal(states.step, [11, 11, 11])
+    seen = np.concatenate(seen).astype(int)  # [11 steps, M, B]
+    for m in range(3):
+        epochs = [seen[e * spe : (e + 1) * spe, m].ravel() for e in range(3)]
+        for order in epochs:
+            assert len(set(order)) == 9 and set(order) <= set(range(n))
+        assert len({tuple(o) for o in epochs}) == 3  # a new order every epoch
+    np.testing.assert_array_equal(seen[:, 0], seen[:, 2])  # same seed id, same data
+    assert not np.array_equal(seen[:, 0], seen[:, 1])

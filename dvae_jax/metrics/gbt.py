@@ -15,9 +15,10 @@ positions, positions are grouped into blocks of ``block`` sorted positions: from
 block's member count, sum and positive-part sum we bound the proxy of every candidate in
 the block, evaluate exactly only the blocks whose bound reaches the best exact value found
 so far, and so return the same maximiser as a full scan (``prune=False`` does the full
-scan). Ties in the proxy go to the lowest feature index, then the lowest position;
-scikit-learn breaks such ties by its random feature order (``random_state=None`` in the
-library), so only then can the two differ.
+scan). Exact ties in the proxy go to the feature first in a pseudo-random order per node
+(``seed``), then to the lowest position, as scikit-learn's splitter, which visits the
+features in a random order (``random_state=None`` in the library) and keeps the first
+best; only there can the two differ.
 
 Leaf values are scikit-learn's Newton step, ``mean(g)·(K−1)/K / mean(p(1−p))`` (binary:
 without the factor), 0 when the denominator is below 1e-150; raw scores start at the
@@ -38,6 +39,7 @@ import scipy.stats
 from dvae_jax.metrics.gbt_search import SortedFeatures, best_splits, level_aggregates
 
 _IMPURITY_EPS = np.finfo(np.float64).eps  # scikit-learn's leaf test: impurity <= EPSILON
+_PURE_ROUNDING = 64 * np.finfo(np.float64).eps  # relative rounding error of an impurity
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,7 +160,7 @@ class _StageTrees:
     gain: np.ndarray  # [R, D] unnormalised impurity decrease per feature
 
 
-def _grow_stage(feats, grad, max_depth, prune):
+def _grow_stage(feats, grad, max_depth, prune, salt, row_ids):
     """Grows the depth-``max_depth`` regression tree of every row on its gradients [R, N]."""
     num_rows, n = grad.shape
     d = feats.rank.shape[0]
@@ -178,8 +180,23 @@ def _grow_stage(feats, grad, max_depth, prune):
         agg, node_sorted, count, total, sq = level_aggregates(feats, sorted_grad, node, agg)
         with np.errstate(invalid="ignore", divide="ignore"):
             impurity = sq / count - (total / count) ** 2
-        is_open = (count >= 2) & (impurity > _IMPURITY_EPS)
-        best = best_splits(feats, sorted_grad, node_sorted, agg, total, count, is_open, prune=prune)
+        # scikit-learn's leaf test is impurity <= EPSILON; a pure node's impurity is a
+        # rounding error of sq/n − mean², which may land on either side of EPSILON in
+        # either implementation, so rounding-sized impurities count as pure here.
+        noise = _PURE_ROUNDING * sq / np.maximum(count, 1)
+        is_open = (count >= 2) & (impurity > np.maximum(_IMPURITY_EPS, noise))
+        best = best_splits(
+            feats,
+            sorted_grad,
+            node_sorted,
+            agg,
+            total,
+            count,
+            is_open,
+            prune=prune,
+            salt=salt * max_depth + level,
+            row_ids=row_ids,
+        )
         split = is_open & np.isfinite(best.proxy)
         # Impurity decrease n·imp − n_L·imp_L − n_R·imp_R over the root count, in the
         # proxy form (the same quantity without the Σg² cancellation).
@@ -229,6 +246,7 @@ def fit_gbt(
     max_depth: int = 3,
     block: int = 64,
     prune: bool = True,
+    seed: int = 0,
 ) -> list[GradientBoostedTrees]:
     """Fits one ``GradientBoostingClassifier()``-equivalent ensemble per target.
 
@@ -238,6 +256,8 @@ def fit_gbt(
       n_estimators, learning_rate, max_depth: scikit-learn's parameters (its defaults).
       block: sorted positions per bounding block (speed only; the result does not change).
       prune: skip blocks whose proxy bound cannot beat the best split (speed only).
+      seed: picks the pseudo-random feature order that breaks exact ties between
+        features, as scikit-learn's random_state does.
 
     Returns:
       T fitted ensembles, in target order.
@@ -251,7 +271,9 @@ def fit_gbt(
     classes, codes, row_target, row_class = _encode(targets, n)
     num_classes = [len(c) for c in classes]
     num_rows = len(row_target)
-    onehot = np.stack([codes[t] == k for t, k in zip(row_target, row_class)]).astype(np.float64)
+    onehot = np.stack([codes[t] == k for t, k in zip(row_target, row_class, strict=True)]).astype(
+        np.float64
+    )
     # The factor (K−1)/K of scikit-learn's multiclass Newton step (1 for binary targets).
     k_rows = np.asarray([num_classes[t] for t in row_target], dtype=np.float64)
     newton_scale = np.where(k_rows == 2, 1.0, (k_rows - 1) / k_rows)
@@ -267,7 +289,9 @@ def fit_gbt(
     relevant = np.zeros(num_rows, dtype=bool)  # rows with at least one split tree
     for s in range(n_estimators):
         grad = _negative_gradient(raw, onehot, row_target, num_classes)
-        tree = _grow_stage(feats, grad, max_depth, prune)
+        salt = (seed * 1_000_003 + s) % 2**62  # stage s of any fit with this seed
+        # A tree's tie order depends on its class, not on its row in this joint fit.
+        tree = _grow_stage(feats, grad, max_depth, prune, salt, row_class)
         feature[s], threshold[s] = tree.feature, tree.threshold
         importance += tree.gain
         relevant |= tree.gain.any(axis=1)

@@ -7,11 +7,12 @@ least one member before it: left child = members before q, right child = the res
 valid, as in scikit-learn's ``_partitioner.next_p``, iff its float32 value exceeds
 ``fl32(x_prev + 1e-7)`` for the previous member's value x_prev.
 
-Per block of b positions the member count c, gradient sum S and positive-part sum P bound
-every candidate's proxy f(s, n) = s²/n + (T−s)²/(n_node−n) (convex in s, monotone in n
-per term): s lies in [S_before + S − P, S_before + P], n in [n_before, n_before + c − 1].
-Blocks are evaluated exactly in two rounds: first the 2 highest bounds per node, then
-every block whose bound reaches the best exact value so far.
+Per block of b positions the member count c, gradient sum S, sum of squares Q and
+positive-part sum P bound every candidate's proxy (see ``_bounds``); blocks are bounded
+in groups of _GROUP first, and only blocks of surviving groups are bounded alone. A lower
+bound per node comes from exact proxies at group and block edges and from the exact best
+of the block with the highest bound; every block whose bound reaches it is then
+evaluated exactly, so the result is that of a full scan (``prune=False``).
 
 Shapes: R tree rows, M nodes in the level, D features, N points, NB blocks of b positions.
 """
@@ -23,10 +24,10 @@ import os
 import numpy as np
 
 _TIE = np.float32(1e-7)  # scikit-learn FEATURE_THRESHOLD, a float32 constant
-_FIRST_ROUND = 2  # blocks per node evaluated before pruning
 _SLACK = 1e-12  # relative safety margin between bounds and exact proxies
 _TIE_REL = 1e-12  # proxies this close are the same split up to summation order
-_CHUNK = 2  # tree rows per pass, so the [rows, D, NP] temporaries stay in cache
+_GROUP = 4  # blocks per group, bounded first so most blocks are never bounded alone
+_CHUNK_ELEMENTS = 200_000  # per pass, so the [rows, D, NP] temporaries stay in cache
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,10 +99,10 @@ class SortedFeatures:
         ext = np.concatenate([per_point, np.full((r, 1), pad_value, per_point.dtype)], axis=1)
         out = np.empty((r,) + self.perm.shape, per_point.dtype)
 
-        def work(r0):
-            np.take(ext[r0 : r0 + _CHUNK], self.perm, axis=1, out=out[r0 : r0 + _CHUNK])
+        def work(sl):
+            np.take(ext[sl], self.perm, axis=1, out=out[sl])
 
-        list(_pool().map(work, range(0, r, _CHUNK)))
+        _in_chunks(work, r, self.perm.size)
         return out
 
 
@@ -115,15 +116,22 @@ class Best:
     threshold: np.ndarray
 
 
-def _pool():
-    """Shared worker threads: NumPy releases the GIL inside its loops."""
+_POOL = None
+
+
+def _in_chunks(work, num_rows: int, row_size: int) -> None:
+    """Runs work(row_slice) over cache-sized row chunks, on worker threads when there is
+    more than one chunk (NumPy releases the GIL inside its loops)."""
     global _POOL
+    step = max(1, _CHUNK_ELEMENTS // row_size)
+    slices = [slice(r0, min(r0 + step, num_rows)) for r0 in range(0, num_rows, step)]
+    if len(slices) == 1 or (os.cpu_count() or 1) == 1:
+        for sl in slices:
+            work(sl)
+        return
     if _POOL is None:
         _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1))
-    return _POOL
-
-
-_POOL = None
+    list(_POOL.map(work, slices))
 
 
 def _aggregates(feats, sorted_grad, node_sorted, parent):
@@ -135,31 +143,34 @@ def _aggregates(feats, sorted_grad, node_sorted, parent):
     s, q, p = (np.empty((r, width, d, nb)) for _ in range(3))
     c = np.empty(s.shape, dtype=np.int64)
 
-    def work(r0):
-        g = sorted_grad[r0 : r0 + _CHUNK]
+    ones = np.ones(b)  # block sums as matrix-vector products: faster than short reduces
+
+    def work(sl):
+        g = sorted_grad[sl]
         cc = g.shape[0]
-        sl = slice(r0, r0 + cc)
+        gb = g.reshape(cc, d, nb, b)
         if node_sorted is None:
-            s[sl, 0] = g.reshape(cc, d, nb, b).sum(-1)
-            q[sl, 0] = (g * g).reshape(cc, d, nb, b).sum(-1)
-            p[sl, 0] = np.maximum(g, 0).reshape(cc, d, nb, b).sum(-1)
+            s[sl, 0] = gb @ ones
+            q[sl, 0] = np.einsum("...i,...i->...", gb, gb)
+            p[sl, 0] = np.maximum(gb, 0) @ ones
             return
         nodes = node_sorted[sl]
+        gm = np.empty_like(gb)
         for j in range(m_prev):
-            member = nodes == 2 * j
-            gm = g * member
-            s[sl, 2 * j] = gm.reshape(cc, d, nb, b).sum(-1)
-            q[sl, 2 * j] = (gm * g).reshape(cc, d, nb, b).sum(-1)
+            member = (nodes == 2 * j).reshape(cc, d, nb, b)
+            np.multiply(gb, member, out=gm)
+            s[sl, 2 * j] = gm @ ones
+            q[sl, 2 * j] = np.einsum("...i,...i->...", gm, gb)
             np.maximum(gm, 0, out=gm)
-            p[sl, 2 * j] = gm.reshape(cc, d, nb, b).sum(-1)
-            c[sl, 2 * j] = member.reshape(cc, d, nb, b).sum(-1)
+            p[sl, 2 * j] = gm @ ones
+            c[sl, 2 * j] = member.view(np.uint8).sum(-1, dtype=np.int64)
 
-    list(_pool().map(work, range(0, r, _CHUNK)))
+    _in_chunks(work, r, d * npad)
     if parent is None:
         c[:] = feats.real
         return s, q, p, c
     # The right child holds the rest of its parent.
-    for child, prev in zip((s, q, p, c), parent):
+    for child, prev in zip((s, q, p, c), parent, strict=True):
         child[:, 1::2] = prev - child[:, 0::2]
     return s, q, p, c
 
@@ -242,26 +253,28 @@ def _evaluate(feats, sorted_grad, node_sorted, sb, nbefore, total, count, e):
     return proxy[idx, col], blk * b + col
 
 
-def _bounds(s, q, p, c, sb, nbefore, total, count, is_open, edge_ok):
-    """Bounds on each block's candidate proxies [R, M, D, NB] (-inf where none).
+def _bounds(s, q, p, c, sb, nbefore, t, n_node, is_open, edge_ok):
+    """Bounds on the candidate proxies of contiguous position ranges (broadcasting).
 
-    With mean = T/n_node, the proxy is T²/n_node + n_node·u²/(n(n_node−n)), u = s − n·mean,
-    and n(n_node−n) is smallest at an end of the block's range of n. Inside the block u
-    moves by a partial sum of (g − mean) over its members, bounded two ways: by the
-    positive and negative parts of g, and by sqrt(c·Σ(g − mean)²) (Cauchy-Schwarz). Both
-    use uncentred sums, so right children come from parent − left.
+    Args: per range the member sums s, q (squares), p (positive parts), count c, and the
+    exclusive prefix sum sb and count nbefore at its start; per node the total t, count
+    n_node and whether it is open; edge_ok: the range's first member passes the tie test.
 
-    Returns (upper bound, exact proxy of splitting just before the block's first member,
-    -inf where that is not a known-valid candidate).
+    With mean = t/n_node, the proxy is t²/n_node + n_node·u²/(n(n_node−n)), u = s − n·mean,
+    and n(n_node−n) is smallest at an end of the range of n. Inside the range u moves by a
+    partial sum of (g − mean) over its members, bounded two ways: by the positive and
+    negative parts of g, and by sqrt(c·Σ(g − mean)²) (Cauchy-Schwarz). Both use uncentred
+    sums, so right children come from parent − left.
+
+    Returns (upper bound, exact proxy of splitting just before the range's first member,
+    -inf where there is no candidate / that is not a known-valid candidate).
     """
-    t = total[:, :, None, None]
-    n_node = count[:, :, None, None]
     mean = t / np.maximum(n_node, 1)
     n_lo = np.maximum(nbefore, 1)
     n_hi = np.minimum(nbefore + c - 1, n_node - 1)
-    has = (c > 0) & (n_lo <= n_hi) & is_open[:, :, None, None]
+    has = (c > 0) & (n_lo <= n_hi) & is_open
     u0 = sb - nbefore * mean
-    drift = (np.maximum(c - 1, 0)) * mean
+    drift = np.maximum(c - 1, 0) * mean
     lo = u0 + (s - p) - np.maximum(drift, 0)
     hi = u0 + p - np.minimum(drift, 0)
     scale = np.abs(q) + mean * mean * c + 2 * np.abs(mean * s)
@@ -271,13 +284,91 @@ def _bounds(s, q, p, c, sb, nbefore, total, count, is_open, edge_ok):
     spread = np.minimum(n_lo * (n_node - n_lo), n_hi * (n_node - n_hi))
     base = t * t / np.maximum(n_node, 1)
     ub = np.where(has, base + n_node * reach * reach / np.maximum(spread, 1), -np.inf)
-    at = has & (nbefore >= 1) & edge_ok[None, None]
+    at = has & (nbefore >= 1) & edge_ok
     n_right = np.maximum(n_node - nbefore, 1)
     edge = np.where(at, sb * sb / n_lo + (t - sb) ** 2 / n_right, -np.inf)
     return ub, edge
 
 
-def best_splits(feats, sorted_grad, node_sorted, agg, total, count, is_open, *, prune=True):
+def _survivors(ub, lb, node):
+    return np.isfinite(ub) & (ub * (1 + _SLACK) >= lb[node] * (1 - _TIE_REL))
+
+
+def _candidate_blocks(feats, agg, sb, nbefore, total, count, is_open):
+    """Blocks (node, row, node-in-level, feature, block, bound) that may hold the best
+    split, and a lower bound per node [R·M], pruning groups of _GROUP blocks first."""
+    s, q, p, c = agg
+    r, m, d, nb = s.shape
+    ng = -(-nb // _GROUP)
+    pad = ((0, 0), (0, 0), (0, 0), (0, ng * _GROUP - nb))
+
+    def group_sum(a):
+        return np.pad(a, pad).reshape(r, m, d, ng, _GROUP).sum(-1)
+
+    t4, n4, open4 = total[:, :, None, None], count[:, :, None, None], is_open[:, :, None, None]
+    edge_ok = np.pad(feats.block_tie_free, ((0, 0), (0, ng * _GROUP - nb)), constant_values=True)
+    edge_ok = edge_ok.reshape(d, ng, _GROUP).all(-1)
+    ub_g, edge_g = _bounds(
+        *(group_sum(a) for a in agg),
+        np.pad(sb, pad)[..., ::_GROUP],
+        np.pad(nbefore, pad)[..., ::_GROUP],
+        t4,
+        n4,
+        open4,
+        edge_ok[None, None],
+    )
+    lb = edge_g.reshape(r * m, -1).max(axis=1)
+    ri, ji, di, gi = np.nonzero(_survivors(ub_g, lb.reshape(r, m, 1, 1), np.s_[...]))
+    blk = (gi[:, None] * _GROUP + np.arange(_GROUP)).reshape(-1)
+    ri, ji, di = (np.repeat(a, _GROUP) for a in (ri, ji, di))
+    inside = blk < nb
+    ri, ji, di, blk = ri[inside], ji[inside], di[inside], blk[inside]
+    at = (ri, ji, di, blk)
+    ub, edge = _bounds(
+        s[at],
+        q[at],
+        p[at],
+        c[at],
+        sb[at],
+        nbefore[at],
+        total[ri, ji],
+        count[ri, ji],
+        True,
+        feats.block_tie_free[di, blk],
+    )
+    node = ri * m + ji
+    np.maximum.at(lb, node, edge)
+    keep = np.isfinite(ub)
+    return (node[keep], ri[keep], ji[keep], di[keep], blk[keep], ub[keep]), lb
+
+
+def feature_order(salt: int, node_ids: np.ndarray, num_features: int) -> np.ndarray:
+    """[len(node_ids), D] pseudo-random rank of each feature per node (splitmix64 hash)."""
+    x = node_ids.astype(np.uint64)[:, None] * np.uint64(num_features)
+    x = x + np.arange(num_features, dtype=np.uint64)[None, :]
+    x += np.full(1, salt % 2**63, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    x = x ^ (x >> np.uint64(31))
+    order = np.argsort(x, axis=1)
+    rank = np.empty_like(order)
+    np.put_along_axis(rank, order, np.arange(num_features)[None, :], axis=1)
+    return rank
+
+
+def best_splits(
+    feats,
+    sorted_grad,
+    node_sorted,
+    agg,
+    total,
+    count,
+    is_open,
+    *,
+    prune=True,
+    salt=0,
+    row_ids=None,
+):
     """Best valid split of every open node of one level, for all tree rows at once.
 
     Args:
@@ -287,6 +378,8 @@ def best_splits(feats, sorted_grad, node_sorted, agg, total, count, is_open, *, 
       total, count: [R, M] gradient sum and point count per node.
       is_open: [R, M] nodes that may split (scikit-learn's leaf tests passed).
       prune: skip blocks whose bound cannot reach the best exact proxy.
+      salt, row_ids: seed the order in which exact ties between features are broken
+        (row_ids [R], default arange(R), keep a tree's order independent of its row).
 
     Returns:
       Best [R, M].
@@ -296,41 +389,49 @@ def best_splits(feats, sorted_grad, node_sorted, agg, total, count, is_open, *, 
     s, q, p, c = agg
     sb = np.cumsum(s, axis=-1) - s
     nbefore = np.cumsum(c, axis=-1) - c
-    ub, edge = _bounds(s, q, p, c, sb, nbefore, total, count, is_open, feats.block_tie_free)
-    ub = ub.reshape(r * m, -1)
     args = (feats, sorted_grad, node_sorted, sb, nbefore, total, count)
 
-    def run(mask):
-        flat_node, flat_block = np.nonzero(mask)
-        e = (flat_node // m, flat_node % m, flat_block // nb, flat_block % nb)
-        proxy, pos = _evaluate(*args, e)
-        return flat_node, flat_block, proxy, pos
+    def run(sel):
+        node, ri, ji, di, blk = sel
+        proxy, pos = _evaluate(*args, (ri, ji, di, blk))
+        return node, di * nb + blk, proxy, pos
 
-    has = np.isfinite(ub)
     if prune:
-        top = np.argmax(ub, axis=1)
-        first = np.zeros_like(has)
-        first[np.arange(r * m), top] = True
-        first &= has
-        found = [run(first)]
-        lb = edge.reshape(r * m, -1).max(axis=1)
+        (node, ri, ji, di, blk, ub), lb = _candidate_blocks(
+            feats, agg, sb, nbefore, total, count, is_open
+        )
+        # Round 1: the block with the highest bound per node gives a first exact value.
+        order = np.lexsort((-ub, node))
+        first = np.zeros(len(node), dtype=bool)
+        first[order[np.r_[True, node[order][1:] != node[order][:-1]]]] = True
+        found = [run(tuple(a[first] for a in (node, ri, ji, di, blk)))]
         np.maximum.at(lb, found[0][0], found[0][2])
-        later = has & ~first & (ub * (1 + _SLACK) >= lb[:, None] * (1 - _TIE_REL))
-        found.append(run(later))
+        later = ~first & _survivors(ub, lb, node)
+        found.append(run(tuple(a[later] for a in (node, ri, ji, di, blk))))
     else:
-        found = [run(has)]
-    flat_node, flat_block, proxy, pos = (np.concatenate(a) for a in zip(*found))
+        t4, n4 = total[:, :, None, None], count[:, :, None, None]
+        ub, _ = _bounds(s, q, p, c, sb, nbefore, t4, n4, is_open[:, :, None, None], False)
+        ri, ji, di, blk = np.nonzero(np.isfinite(ub))
+        found = [run((ri * m + ji, ri, ji, di, blk))]
+    flat_node, flat_block, proxy, pos = (np.concatenate(a) for a in zip(*found, strict=True))
 
     # Highest proxy per node. Proxies within _TIE_REL of it count as ties (equal
-    # partitions summed in another order differ in the last bits) and go to the lowest
-    # (feature, position), so the choice does not depend on the block size.
+    # partitions summed in another order differ in the last bits). As in scikit-learn,
+    # whose splitter visits features in a random order and keeps the first best, a tie
+    # goes to the feature first in a pseudo-random order per node (a hash of salt, node
+    # and feature), then to the lowest position; it does not depend on the block size.
     best = np.full(r * m, -np.inf)
     np.maximum.at(best, flat_node, proxy)
     win = np.isfinite(proxy) & (proxy >= best[flat_node] * (1 - _TIE_REL))
     npad = nb * feats.block
+    row_ids = np.arange(r) if row_ids is None else np.asarray(row_ids)
+    node_ids = (row_ids[:, None] * m + np.arange(m)[None, :]).reshape(-1)
+    rank = feature_order(salt, node_ids, feats.rank.shape[0])  # [R·M, D]
     key = np.full(r * m, np.iinfo(np.int64).max)
-    np.minimum.at(key, flat_node[win], (flat_block[win] // nb) * npad + pos[win])
-    feature = np.where(np.isfinite(best), key // npad, 0)
+    tie_rank = rank[flat_node[win], flat_block[win] // nb]
+    np.minimum.at(key, flat_node[win], tie_rank * npad + pos[win])
+    first = np.argsort(rank, axis=1)[np.arange(r * m), np.minimum(key // npad, rank.shape[1] - 1)]
+    feature = np.where(np.isfinite(best), first, 0)
     position = np.where(np.isfinite(best), key % npad, 0)
     feature, position, best = (a.reshape(r, m) for a in (feature, position, best))
     threshold = _thresholds(feats, node_sorted, c, feature, position, np.isfinite(best))
