@@ -60,7 +60,9 @@ def get_config() -> ml_collections.ConfigDict:
     # --- training ---------------------------------------------------------------------
     # [trainer section]
     model.conv_impl = "matmul"  # "matmul": patches + einsum | "lax": lax.conv as nn.Conv
-    config.dtype = "float32"  # compute dtype, "float32" | "bfloat16"; params stay float32
+    # Compute dtype of the hidden layers, "float32" | "bfloat16"; parameters and the output
+    # layers (mu, logvar, x_hat) stay float32.
+    config.dtype = "float32"
     # Adam at a constant rate: nothing depends on num_epochs, so a finished run can be
     # extended and equals a run made longer from the start.
     config.learning_rate = 1e-3

@@ -121,7 +121,8 @@ class Encoder(nn.Module):
             h = nn.relu(DownConv(c, self.kernel_size, self.conv_impl, self.dtype)(h))
         h = h.reshape(h.shape[0], -1)
         h = nn.relu(nn.Dense(self.hidden_dim, dtype=self.dtype)(h))
-        out = nn.Dense(2 * self.latent_dim, dtype=self.dtype)(h).astype(jnp.float32)
+        # The output layers compute in float32 whatever the dtype (see VAE.dtype).
+        out = nn.Dense(2 * self.latent_dim, dtype=jnp.float32)(h)
         return out[:, : self.latent_dim], out[:, self.latent_dim :]
 
 
@@ -144,10 +145,12 @@ class Decoder(nn.Module):
         h = h.reshape(z.shape[0], t0, self.channels[-1])
         outs = (*reversed(self.channels[:-1]), self.num_joints)
         for i, c in enumerate(outs):
-            h = UpConv(c, self.kernel_size, self.conv_impl, self.dtype)(h)
-            if i < len(outs) - 1:  # linear output layer: the Gaussian mean is unbounded
+            last = i == len(outs) - 1
+            dtype = jnp.float32 if last else self.dtype
+            h = UpConv(c, self.kernel_size, self.conv_impl, dtype)(h)
+            if not last:  # linear output layer: the Gaussian mean is unbounded
                 h = nn.relu(h)
-        return h.astype(jnp.float32)
+        return h
 
 
 class VAE(nn.Module):
@@ -160,7 +163,10 @@ class VAE(nn.Module):
     num_joints: int = 4
     kernel_size: int = _KERNEL
     conv_impl: str = "matmul"
-    dtype: jnp.dtype = jnp.float32  # compute dtype; parameters are always float32
+    # Compute dtype of the hidden layers. Parameters are always float32, and so are the
+    # two output layers (mu, logvar and x_hat): bfloat16's 2^-9 steps near |x| = 0.5
+    # would put a floor of ~3e-7 under the reconstruction MSE.
+    dtype: jnp.dtype = jnp.float32
 
     def setup(self):
         check_architecture(self.channels, self.num_points, self.kernel_size, self.conv_impl)

@@ -9,7 +9,10 @@ data on device, per-model shuffles), jitted with donation, for each --models M, 
 --impl (conv formulation: "lax" = lax.conv as flax.linen.Conv, "matmul" = patches +
 einsum) and each --dtype (compute; parameters stay float32). Baseline: a Python loop
 that calls one jitted single-model ``train.train_step`` per batch (M = 1, "lax",
-float32, the batch gathered from the device array each step): the plain Flax version.
+float32, the batch gathered from the device array each step): the plain Flax version;
+the naive loop is also timed with each other --impl, to separate the chunk's gain from
+the formulation's. For the paper's sweep add 15 to --models. If one call would run past
+a time limit, split it by --impl.
 
 FLOPs per sample per step: analytic (forward multiply-adds x 2, x 3 for forward +
 backward) and XLA's cost_analysis of one jitted single-model step divided by the batch.
@@ -145,8 +148,14 @@ def main(argv):
     analytic = 3 * 2 * forward_macs(base)
     print(f"analytic FLOPs/sample/step: {analytic / 1e6:.2f} M (3 x 2 x {forward_macs(base)} MACs)")
 
-    naive = bench_naive(_config("lax", "float32", b), train_x, _BASELINE_STEPS.value)
-    print(f"naive loop (M=1, lax, float32): {naive:.4g} samples/s, {naive / b:.1f} steps/s")
+    # The baseline is the plain Flax version (lax, float32); the naive loop of the other
+    # formulations separates the chunk's gain from the formulation's.
+    naive_by_impl = {}
+    for impl in dict.fromkeys(["lax", *_IMPL.value]):
+        rate = bench_naive(_config(impl, "float32", b), train_x, _BASELINE_STEPS.value)
+        naive_by_impl[impl] = rate
+        print(f"naive loop (M=1, {impl}, float32): {rate:.4g} samples/s, {rate / b:.1f} steps/s")
+    naive = naive_by_impl["lax"]
 
     rows = []
     for impl in _IMPL.value:
@@ -165,10 +174,11 @@ def main(argv):
 
     print()
     print(
-        f"| impl | dtype | M | samples/s | x naive | steps/s per model | TFLOP/s | "
-        f"XLA MFLOP/sample |  (naive: {naive:.4g} samples/s; analytic "
-        f"{analytic / 1e6:.2f} MFLOP/sample)"
+        "naive loop, M=1, float32 (x naive is against lax): "
+        + ", ".join(f"{k} {v:.4g} samples/s" for k, v in naive_by_impl.items())
+        + f"; analytic {analytic / 1e6:.2f} MFLOP/sample/step"
     )
+    print("| impl | dtype | M | samples/s | x naive | steps/s/model | TFLOP/s | XLA MFLOP/sample |")
     print("|---|---|---|---|---|---|---|---|")
     for impl, dtype, num_models, rate, xla in rows:
         print(

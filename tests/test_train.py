@@ -18,8 +18,8 @@ import pytest
 from configs import tiny
 from dvae_jax import checkpoint, data, log, models, objectives, train
 from dvae_jax import robot as robot_lib
-from dvae_jax.metrics.mig import mig
 from dvae_jax.errors import ConfigError
+from dvae_jax.metrics.mig import mig
 
 
 @pytest.fixture(autouse=True)
@@ -160,6 +160,9 @@ def test_raising_num_epochs_continues_the_run(full, tmp_path):
     _assert_trees_equal(_host(states), full["states"])
     again, _ = train.train(config, str(tmp_path))  # finished: nothing more to do
     _assert_trees_equal(_host(again), full["states"])
+    config.betas = (1.0, 5.0, 20.0)  # another grid in the same workdir is refused
+    with pytest.raises(ConfigError, match="different models"):
+        train.train(config, str(tmp_path))
 
 
 @pytest.mark.parametrize(

@@ -71,10 +71,11 @@ def importance_matrix(
     importance = np.zeros((codes_train.shape[1], num_factors))
     if classifier == "gbt":
         models = gbt.fit_gbt(codes_train, list(factors_train.T), block=block)
+        predictions = utils.thread_map(lambda m: m.predict(codes_test), models)
         for k, model in enumerate(models):
             importance[:, k] = np.abs(model.feature_importances_)
             train_acc[k] = np.mean(model.predict_train() == factors_train[:, k])
-            test_acc[k] = np.mean(model.predict(codes_test) == factors_test[:, k])
+            test_acc[k] = np.mean(predictions[k] == factors_test[:, k])
     elif classifier == "sklearn":
         for k in range(num_factors):
             model = sklearn.ensemble.GradientBoostingClassifier()

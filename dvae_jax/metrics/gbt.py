@@ -12,13 +12,15 @@ all positions whose float32 value exceeds the previous node member's by more tha
 ``FEATURE_THRESHOLD`` (1e-7, compared in float32 as in ``_partitioner.pyx``), threshold at
 the float64 midpoint. To avoid computing prefix sums at every one of N·D·classes
 positions, positions are grouped into blocks of ``block`` sorted positions: from each
-block's member count, sum and positive-part sum we bound the proxy of every candidate in
-the block, evaluate exactly only the blocks whose bound reaches the best exact value found
-so far, and so return the same maximiser as a full scan (``prune=False`` does the full
-scan). Exact ties in the proxy go to the feature first in a pseudo-random order per node
-(``seed``), then to the lowest position, as scikit-learn's splitter, which visits the
-features in a random order (``random_state=None`` in the library) and keeps the first
-best; only there can the two differ.
+block's member count, sum, sum of squares and positive-part sum (``gbt_layout.py``) we
+bound the proxy of every candidate in the block, evaluate exactly only the blocks whose
+bound reaches the best exact value found so far (``gbt_search.py``), and so return the
+same maximiser as a full scan (``prune=False`` does the full scan). Exact ties in the
+proxy go to the feature first in a pseudo-random order per node (``seed``), then to the
+lowest position, as scikit-learn's splitter, which visits the features in a random order
+(``random_state=None`` in the library) and keeps the first best; only there can the two
+differ. A pure node (impurity at rounding level) is a leaf; scikit-learn's own EPSILON
+test splits it or not by rounding luck, with zero gain either way.
 
 Leaf values are scikit-learn's Newton step, ``mean(g)·(K−1)/K / mean(p(1−p))`` (binary:
 without the factor), 0 when the denominator is below 1e-150; raw scores start at the
@@ -30,16 +32,21 @@ Shapes: N samples, D features (the code dimensions L, in DCI), C classes, R tree
 (C per multiclass target, 1 per binary target).
 """
 
+import concurrent.futures
 import dataclasses
+import os
 
 import numpy as np
 import scipy.special
 import scipy.stats
 
-from dvae_jax.metrics.gbt_search import SortedFeatures, best_splits, level_aggregates
+from dvae_jax.metrics.gbt_layout import SortedFeatures, level_aggregates
+from dvae_jax.metrics.gbt_search import best_splits
 
 _IMPURITY_EPS = np.finfo(np.float64).eps  # scikit-learn's leaf test: impurity <= EPSILON
 _PURE_ROUNDING = 64 * np.finfo(np.float64).eps  # relative rounding error of an impurity
+_WORKERS = min(4, os.cpu_count() or 1)  # threads growing disjoint groups of trees
+_EXECUTOR = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,11 +179,13 @@ def _grow_stage(feats, grad, max_depth, prune, salt, row_ids):
     feature = np.zeros((num_rows, num_internal), dtype=np.int64)
     threshold = np.full((num_rows, num_internal), np.inf)
     gain = np.zeros((num_rows, d))
-    node = np.zeros((num_rows, n), dtype=np.int32)  # index within the level; -1: done
-    leaf = np.zeros((num_rows, n), dtype=np.int32)  # heap index of each point's leaf
+    heap = np.zeros((num_rows, n), dtype=np.int32)  # heap index of each point's node
+    table = rows * (2 * num_internal + 1)  # row offsets into [R, heap] tables
     agg = None
     for level in range(max_depth):
         width = 2**level
+        # Index within this level; points that stopped above get negative ids (no node).
+        node = heap - (width - 1)
         agg, node_sorted, count, total, sq = level_aggregates(feats, sorted_grad, node, agg)
         with np.errstate(invalid="ignore", divide="ignore"):
             impurity = sq / count - (total / count) ** 2
@@ -202,24 +211,45 @@ def _grow_stage(feats, grad, max_depth, prune, salt, row_ids):
         # proxy form (the same quantity without the Σg² cancellation).
         decrease = np.where(split, best.proxy - total**2 / np.maximum(count, 1), 0.0) / n
         np.add.at(gain, (np.broadcast_to(rows, split.shape), best.feature), decrease)
-        heap = width - 1 + np.arange(width)
-        feature[:, heap] = np.where(split, best.feature, 0)
-        threshold[:, heap] = np.where(split, best.threshold, np.inf)
-        # Route points: right iff their rank on the split feature is >= the position;
-        # points of unsplit nodes stop here.
-        code = np.where(split, best.feature * n, -1).astype(np.int64).reshape(-1)
-        flat = np.maximum(node, 0) + (rows * width).astype(np.int32)
-        f_off = code[flat]
-        stop = (f_off < 0) | (node < 0)
-        leaf = np.where(stop & (node >= 0), width - 1 + node, leaf)
-        where = best.position.reshape(-1)[flat]
-        right = rank_flat[np.maximum(f_off, 0) + points] >= where
-        node = np.where(stop, -1, 2 * node + right).astype(np.int32)
-        if not (node >= 0).any():
+        level_heap = width - 1 + np.arange(width)
+        feature[:, level_heap] = np.where(split, best.feature, 0)
+        threshold[:, level_heap] = np.where(split, best.threshold, np.inf)
+        if not split.any():
             break
-    else:
-        leaf = np.where(node >= 0, num_internal + node, leaf)
-    return _StageTrees(feature, threshold, leaf.astype(np.int64), gain)
+        # Route points of split nodes: right iff their rank on the split feature is >= the
+        # position; all other points stay where they are (their leaf).
+        offset = np.full((num_rows, 2 * num_internal + 1), -1, dtype=np.int64)
+        offset[:, level_heap] = np.where(split, best.feature * n, -1)
+        where = np.zeros_like(offset)
+        where[:, level_heap] = best.position
+        flat = heap + table
+        f_off = offset.reshape(-1)[flat]
+        right = rank_flat[np.maximum(f_off, 0) + points] >= where.reshape(-1)[flat]
+        heap = np.where(f_off >= 0, 2 * heap + 1 + right, heap).astype(np.int32)
+    return _StageTrees(feature, threshold, heap.astype(np.int64), gain)
+
+
+def _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_ids):
+    """_grow_stage on disjoint groups of tree rows in worker threads (trees of one stage
+    are independent; NumPy releases the GIL), merged back in row order."""
+    groups = np.array_split(np.arange(grad.shape[0]), min(grad.shape[0], _WORKERS))
+
+    def grow(rows):
+        return _grow_stage(feats, grad[rows], max_depth, prune, salt, row_ids[rows])
+
+    if len(groups) == 1:
+        return grow(groups[0])
+    parts = _executor().map(grow, groups)
+    return _StageTrees(
+        *(np.concatenate(a) for a in zip(*(dataclasses.astuple(p) for p in parts), strict=True))
+    )
+
+
+def _executor():
+    global _EXECUTOR
+    if _EXECUTOR is None:
+        _EXECUTOR = concurrent.futures.ThreadPoolExecutor(max_workers=_WORKERS)
+    return _EXECUTOR
 
 
 def _newton_step(grad, onehot, leaf, newton_scale, num_nodes):
@@ -291,7 +321,7 @@ def fit_gbt(
         grad = _negative_gradient(raw, onehot, row_target, num_classes)
         salt = (seed * 1_000_003 + s) % 2**62  # stage s of any fit with this seed
         # A tree's tie order depends on its class, not on its row in this joint fit.
-        tree = _grow_stage(feats, grad, max_depth, prune, salt, row_class)
+        tree = _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_class)
         feature[s], threshold[s] = tree.feature, tree.threshold
         importance += tree.gain
         relevant |= tree.gain.any(axis=1)

@@ -1,11 +1,10 @@
 """Exact best-split search for many regression trees at once (used by ``gbt.py``).
 
-Layout: every feature d is sorted once; ``perm[d, q]`` is the point at sorted position q,
-padded to NP = NB·b positions (pad points carry gradient 0 and belong to no node). For
-tree row r, node j and feature d, a *candidate* is a node member at position q with at
-least one member before it: left child = members before q, right child = the rest. It is
-valid, as in scikit-learn's ``_partitioner.next_p``, iff its float32 value exceeds
-``fl32(x_prev + 1e-7)`` for the previous member's value x_prev.
+On the sorted layout of ``gbt_layout.py``: for tree row r, node j and feature d, a
+*candidate* is a node member at position q with at least one member before it: left
+child = members before q, right child = the rest. It is valid, as in scikit-learn's
+``_partitioner.next_p``, iff its float32 value exceeds ``fl32(x_prev + 1e-7)`` for the
+previous member's value x_prev.
 
 Per block of b positions the member count c, gradient sum S, sum of squares Q and
 positive-part sum P bound every candidate's proxy (see ``_bounds``); blocks are bounded
@@ -17,93 +16,14 @@ evaluated exactly, so the result is that of a full scan (``prune=False``).
 Shapes: R tree rows, M nodes in the level, D features, N points, NB blocks of b positions.
 """
 
-import concurrent.futures
 import dataclasses
-import os
 
 import numpy as np
 
-_TIE = np.float32(1e-7)  # scikit-learn FEATURE_THRESHOLD, a float32 constant
+from dvae_jax.metrics.gbt_layout import GROUP as _GROUP
+
 _SLACK = 1e-12  # relative safety margin between bounds and exact proxies
 _TIE_REL = 1e-12  # proxies this close are the same split up to summation order
-_GROUP = 4  # blocks per group, bounded first so most blocks are never bounded alone
-_CHUNK_ELEMENTS = 200_000  # per pass, so the [rows, D, NP] temporaries stay in cache
-
-
-@dataclasses.dataclass(frozen=True)
-class SortedFeatures:
-    """Per-feature sort of the training points, shared by every stage and tree.
-
-    Attributes:
-      perm: [D, NP] point at each sorted position; pad positions point at N.
-      rank: [D, N] sorted position of each point.
-      values: [D, NP] float32 sorted values (pad: +inf).
-      gap_ok: [D, NP] the value exceeds fl32(previous position's value + 1e-7).
-      rare: [D, NP] a real position q >= 1 without such a gap (a tie window).
-      window: [D, NP] for rare positions, the first position of their tie window.
-      real: [NB] real (not pad) positions per block.
-      block_tie_free: [D, NB] blocks without rare positions: any member passes the tie test.
-    """
-
-    num_points: int
-    block: int
-    perm: np.ndarray
-    rank: np.ndarray
-    values: np.ndarray
-    gap_ok: np.ndarray
-    rare: np.ndarray
-    window: np.ndarray
-    real: np.ndarray
-    block_tie_free: np.ndarray
-
-    @property
-    def num_blocks(self) -> int:
-        return self.perm.shape[1] // self.block
-
-    @classmethod
-    def build(cls, x: np.ndarray, block: int) -> "SortedFeatures":
-        n, d = x.shape
-        nb = -(-n // block)
-        pad = nb * block - n
-        perm = np.argsort(x, axis=0, kind="stable").T  # [D, N]
-        rank = np.empty_like(perm)
-        np.put_along_axis(rank, perm, np.arange(n)[None, :], axis=1)
-        values = np.take_along_axis(x.T, perm, axis=1)  # float32
-        plus = values + _TIE  # float32 arithmetic, as the Cython test
-        gap_ok = np.zeros((d, n), dtype=bool)
-        gap_ok[:, 1:] = values[:, 1:] > plus[:, :-1]
-        rare = np.zeros((d, n), dtype=bool)
-        rare[:, 1:] = ~gap_ok[:, 1:]
-        window = np.tile(np.arange(n), (d, 1))
-        for f in range(d):
-            q = np.nonzero(rare[f])[0]
-            window[f, q] = np.searchsorted(plus[f], values[f, q], side="left")
-        real = np.full(nb, block)
-        real[-1] -= pad
-        return cls(
-            num_points=n,
-            block=block,
-            perm=np.pad(perm, ((0, 0), (0, pad)), constant_values=n),
-            rank=rank,
-            values=np.pad(values, ((0, 0), (0, pad)), constant_values=np.inf),
-            gap_ok=np.pad(gap_ok, ((0, 0), (0, pad))),
-            rare=np.pad(rare, ((0, 0), (0, pad))),
-            window=np.pad(window, ((0, 0), (0, pad))),
-            real=real,
-            block_tie_free=~np.pad(rare, ((0, 0), (0, pad))).reshape(d, nb, block).any(-1),
-        )
-
-    def gather(self, per_point: np.ndarray, pad_value=0) -> np.ndarray:
-        """[R, N] per-point values -> [R, D, NP] in each feature's sorted order."""
-        r = per_point.shape[0]
-        ext = np.concatenate([per_point, np.full((r, 1), pad_value, per_point.dtype)], axis=1)
-        out = np.empty((r,) + self.perm.shape, per_point.dtype)
-
-        def work(sl):
-            np.take(ext[sl], self.perm, axis=1, out=out[sl])
-
-        _in_chunks(work, r, self.perm.size)
-        return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,86 +34,6 @@ class Best:
     feature: np.ndarray
     position: np.ndarray
     threshold: np.ndarray
-
-
-_POOL = None
-
-
-def _in_chunks(work, num_rows: int, row_size: int) -> None:
-    """Runs work(row_slice) over cache-sized row chunks, on worker threads when there is
-    more than one chunk (NumPy releases the GIL inside its loops)."""
-    global _POOL
-    step = max(1, _CHUNK_ELEMENTS // row_size)
-    slices = [slice(r0, min(r0 + step, num_rows)) for r0 in range(0, num_rows, step)]
-    if len(slices) == 1 or (os.cpu_count() or 1) == 1:
-        for sl in slices:
-            work(sl)
-        return
-    if _POOL is None:
-        _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1))
-    list(_POOL.map(work, slices))
-
-
-def _aggregates(feats, sorted_grad, node_sorted, parent):
-    """Block count, sum, sum of squares and positive-part sum [R, M, D, NB] for a level."""
-    r, d, npad = sorted_grad.shape
-    nb, b = feats.num_blocks, feats.block
-    m_prev = 1 if parent is None else parent[0].shape[1]
-    width = 1 if parent is None else 2 * m_prev
-    s, q, p = (np.empty((r, width, d, nb)) for _ in range(3))
-    c = np.empty(s.shape, dtype=np.int64)
-
-    ones = np.ones(b)  # block sums as matrix-vector products: faster than short reduces
-
-    def work(sl):
-        g = sorted_grad[sl]
-        cc = g.shape[0]
-        gb = g.reshape(cc, d, nb, b)
-        if node_sorted is None:
-            s[sl, 0] = gb @ ones
-            q[sl, 0] = np.einsum("...i,...i->...", gb, gb)
-            p[sl, 0] = np.maximum(gb, 0) @ ones
-            return
-        nodes = node_sorted[sl]
-        gm = np.empty_like(gb)
-        for j in range(m_prev):
-            member = (nodes == 2 * j).reshape(cc, d, nb, b)
-            np.multiply(gb, member, out=gm)
-            s[sl, 2 * j] = gm @ ones
-            q[sl, 2 * j] = np.einsum("...i,...i->...", gm, gb)
-            np.maximum(gm, 0, out=gm)
-            p[sl, 2 * j] = gm @ ones
-            c[sl, 2 * j] = member.view(np.uint8).sum(-1, dtype=np.int64)
-
-    _in_chunks(work, r, d * npad)
-    if parent is None:
-        c[:] = feats.real
-        return s, q, p, c
-    # The right child holds the rest of its parent.
-    for child, prev in zip((s, q, p, c), parent, strict=True):
-        child[:, 1::2] = prev - child[:, 0::2]
-    return s, q, p, c
-
-
-def level_aggregates(feats, sorted_grad, node, parent):
-    """Block aggregates of one level and per-node totals.
-
-    Args:
-      feats: the SortedFeatures of the training inputs.
-      sorted_grad: [R, D, NP] negative gradients in sorted order.
-      node: [R, N] node index of each point within this level (-1: in a finished leaf).
-      parent: the previous level's aggregates (None at the root).
-
-    Returns:
-      (aggregates, node ids in sorted order [R, D, NP] or None at the root,
-       count, total, sum of squares [R, M] per node).
-    """
-    node_sorted = None
-    if parent is not None:
-        node_sorted = feats.gather(node.astype(np.int8), pad_value=-1)
-    agg = _aggregates(feats, sorted_grad, node_sorted, parent)
-    s, q, _, c = agg
-    return agg, node_sorted, c[:, :, 0].sum(-1), s[:, :, 0].sum(-1), q[:, :, 0].sum(-1)
 
 
 def _flat(feats, rows, feat, blk):
@@ -299,19 +139,17 @@ def _candidate_blocks(feats, agg, sb, nbefore, total, count, is_open):
     split, and a lower bound per node [R·M], pruning groups of _GROUP blocks first."""
     s, q, p, c = agg
     r, m, d, nb = s.shape
-    ng = -(-nb // _GROUP)
-    pad = ((0, 0), (0, 0), (0, 0), (0, ng * _GROUP - nb))
+    ng = nb // _GROUP  # SortedFeatures pads to whole groups
 
     def group_sum(a):
-        return np.pad(a, pad).reshape(r, m, d, ng, _GROUP).sum(-1)
+        return a.reshape(r, m, d, ng, _GROUP).sum(-1)
 
     t4, n4, open4 = total[:, :, None, None], count[:, :, None, None], is_open[:, :, None, None]
-    edge_ok = np.pad(feats.block_tie_free, ((0, 0), (0, ng * _GROUP - nb)), constant_values=True)
-    edge_ok = edge_ok.reshape(d, ng, _GROUP).all(-1)
+    edge_ok = feats.block_tie_free.reshape(d, ng, _GROUP).all(-1)
     ub_g, edge_g = _bounds(
         *(group_sum(a) for a in agg),
-        np.pad(sb, pad)[..., ::_GROUP],
-        np.pad(nbefore, pad)[..., ::_GROUP],
+        sb[..., ::_GROUP],
+        nbefore[..., ::_GROUP],
         t4,
         n4,
         open4,
@@ -402,8 +240,10 @@ def best_splits(
         )
         # Round 1: the block with the highest bound per node gives a first exact value.
         order = np.lexsort((-ub, node))
+        starts = np.ones(len(node), dtype=bool)
+        starts[1:] = node[order][1:] != node[order][:-1]
         first = np.zeros(len(node), dtype=bool)
-        first[order[np.r_[True, node[order][1:] != node[order][:-1]]]] = True
+        first[order[starts]] = True
         found = [run(tuple(a[first] for a in (node, ri, ji, di, blk)))]
         np.maximum.at(lb, found[0][0], found[0][2])
         later = ~first & _survivors(ub, lb, node)

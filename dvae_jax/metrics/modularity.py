@@ -67,12 +67,16 @@ def explicitness(codes_train, factors_train, codes_test, factors_test, seed: int
     factors_test = np.asarray(factors_test)
     x_train, mean, std = utils.normalize_data(codes_train)
     x_test, _, _ = utils.normalize_data(codes_test, mean, std)
-    train, test = [], []
-    for k in range(factors_train.shape[1]):
+
+    def one_factor(k):
         model = sklearn.linear_model.LogisticRegression(random_state=seed)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", sklearn.exceptions.ConvergenceWarning)
             model.fit(x_train, factors_train[:, k])
-        train.append(_macro_auc(factors_train[:, k], model.predict_proba(x_train), model.classes_))
-        test.append(_macro_auc(factors_test[:, k], model.predict_proba(x_test), model.classes_))
+        return (
+            _macro_auc(factors_train[:, k], model.predict_proba(x_train), model.classes_),
+            _macro_auc(factors_test[:, k], model.predict_proba(x_test), model.classes_),
+        )
+
+    train, test = zip(*utils.thread_map(one_factor, range(factors_train.shape[1])), strict=True)
     return float(np.mean(train)), float(np.mean(test))

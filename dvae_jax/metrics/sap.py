@@ -22,16 +22,18 @@ def sap_matrix(codes_train, factors_train, codes_test, factors_test) -> np.ndarr
     codes_test = utils.check_codes(codes_test)
     factors_train = utils.check_factors(factors_train, codes_train.shape[0])
     factors_test = np.asarray(factors_test)
-    scores = np.zeros((codes_train.shape[1], factors_train.shape[1]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", sklearn.exceptions.ConvergenceWarning)
-        for i in range(codes_train.shape[1]):
-            for k in range(factors_train.shape[1]):
-                model = sklearn.svm.LinearSVC(C=0.01, class_weight="balanced")
-                model.fit(codes_train[:, i : i + 1], factors_train[:, k])
-                pred = model.predict(codes_test[:, i : i + 1])
-                scores[i, k] = np.mean(pred == factors_test[:, k])
-    return scores
+    num_codes, num_factors = codes_train.shape[1], factors_train.shape[1]
+
+    def one_pair(index):
+        i, k = divmod(index, num_factors)  # code outer, factor inner, as the library
+        model = sklearn.svm.LinearSVC(C=0.01, class_weight="balanced")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", sklearn.exceptions.ConvergenceWarning)
+            model.fit(codes_train[:, i : i + 1], factors_train[:, k])
+        return np.mean(model.predict(codes_test[:, i : i + 1]) == factors_test[:, k])
+
+    scores = utils.thread_map(one_pair, range(num_codes * num_factors))
+    return np.asarray(scores, dtype=np.float64).reshape(num_codes, num_factors)
 
 
 def sap_from_matrix(scores) -> float:

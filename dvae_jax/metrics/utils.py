@@ -3,6 +3,8 @@
 Shapes: N points, L code dimensions, K factors, B histogram bins. Information is in nats.
 """
 
+import concurrent.futures
+import os
 from collections.abc import Callable, Sequence
 
 import jax
@@ -10,6 +12,17 @@ import numpy as np
 import sklearn.metrics
 
 Represent = Callable[[np.ndarray], np.ndarray]
+
+
+def thread_map(fn, items) -> list:
+    """[fn(item) for item in items] on worker threads (scikit-learn's solvers and NumPy
+    release the GIL); results keep the order of items."""
+    items = list(items)
+    workers = min(len(items), os.cpu_count() or 1)
+    if workers <= 1:
+        return [fn(item) for item in items]
+    with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(fn, items))
 
 
 def check_codes(codes) -> np.ndarray:
