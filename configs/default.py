@@ -56,6 +56,23 @@ def get_config() -> ml_collections.ConfigDict:
     # Gaussian decoder noise in normalised joint units: 0.01 of theta1 ~ 14 mm at the pen.
     # It sets what beta means: rec = sum (x - x_hat)^2 / (2 sigma^2) (objectives.py).
     config.rec_sigma = 0.01
+    # The other objectives (objectives.py; their study sweeps in configs/objectives.py).
+    # Each sweeps one field along the model axis in place of betas (objectives.SWEEPS):
+    # beta_vae, beta_tcvae: betas; factor_vae: gammas; dip_vae_*: lambda_ods;
+    # annealed_vae: c_maxes. The others are the same for every model.
+    config.gammas = (10.0,)  # factor_vae: weight of the discriminator's TC estimate
+    config.lambda_ods = (1.0,)  # dip_vae_i/ii: weight of the off-diagonal covariance
+    config.lambda_d_factor = 10.0  # dip_vae: lambda_d = factor * lambda_od (10 for I, 1 for II)
+    config.c_maxes = (25.0,)  # annealed_vae: final KL capacity C, nats
+    config.annealed_gamma = 1000.0  # annealed_vae: weight of |KL - C(t)|
+    config.iteration_threshold = 100000  # annealed_vae: steps until C(t) reaches c_max
+    # FactorVAE's discriminator z [L] -> 2 logits, float32, trained by its own Adam.
+    config.discriminator = disc = ml_collections.ConfigDict()
+    disc.num_layers = 6  # dense layers, leaky ReLU (slope 0.2)
+    disc.hidden_dim = 1000
+    disc.learning_rate = 1e-4
+    disc.b1 = 0.5
+    disc.b2 = 0.9
 
     # --- training ---------------------------------------------------------------------
     # [trainer section]
@@ -74,6 +91,18 @@ def get_config() -> ml_collections.ConfigDict:
     config.keep = 3  # checkpoints kept in workdir/checkpoints
     config.mig_every_epochs = 10  # MIG of the encoder mean while training; 0 = never
     config.mig_num_samples = 10000  # fixed random subset of the full grid
+    # Devices (dvae_jax/sharding.py): "models" splits the model axis M over all devices
+    # (M a multiple of the device count, else fewer devices, with a warning); "batch"
+    # replicates the parameters and splits each step's batch (one big model; batch_size a
+    # multiple of the device count); "none" uses one device.
+    config.sharding = "models"
+    # Several hosts: jax.distributed.initialize() before anything else. Empty / 0 / -1
+    # leave a field to JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID or to
+    # JAX's cluster auto-detection (SLURM, Open MPI, Kubernetes).
+    config.distributed = False
+    config.coordinator_address = ""  # "host:port" of process 0
+    config.num_processes = 0
+    config.process_id = -1
 
     # --- evaluation (DESIGN 6) ----------------------------------------------------------
     config.eval = ml_collections.ConfigDict()
@@ -90,6 +119,10 @@ def get_config() -> ml_collections.ConfigDict:
     ev.metric_num_train = 0
     ev.metric_num_test = 0
     ev.replay = False  # MJX-replay the decoded mean paths of the ISO tasks (replay.py)
+    # ISO 9283 also with attained = the MJX-executed pen tip (replay_models.iso_executed):
+    # iso_executed_tasks ISO tasks x num_decodings decodings replayed per model.
+    ev.iso_executed = True
+    ev.iso_executed_tasks = 10
     ev.figures = True  # write Figures 5-9 to workdir/figures/
     ev.figure_all_models = False  # Figures 7-9 for every model, else the first seed per beta
     ev.figure_tasks_per_shape = 3  # Fig. 7 test tasks drawn per shape
@@ -130,6 +163,9 @@ def get_config() -> ml_collections.ConfigDict:
     # 2-7x the dataset's peak joint speeds (0.8, 1.5, 0, 0.9), below a T6-class arm's.
     replay.max_joint_speed = (3.0, 3.0, 0.5, 6.0)
     replay.figure_tasks_per_shape = 3  # tasks per shape in figures/replay_paths.png
+    # Given a trained workdir (workdir/checkpoints), --mode=replay also replays per model:
+    replay.num_decoded_tasks = 1000  # decoded means of test tasks (the ISO tasks); 0 = all
+    replay.traversals = True  # Fig. 8's traversals, from its reference task as every shape
     replay.render_gifs = False  # also figures/replay_<shape>.gif; needs MUJOCO_GL=egl|osmesa
     replay.render_fps = 25.0  # frames/s of a rendered replay GIF (subsampled from the physics)
     replay.render_size = (480, 360)  # width, height in pixels

@@ -84,9 +84,12 @@ def save(mngr: ocp.CheckpointManager, step: int, states, meta: dict) -> None:
     """Saves ``states`` at ``step`` (asynchronously; :func:`close` waits).
 
     The states are copied to host first, so the caller may donate the device buffers to
-    the next chunk as soon as this returns.
+    the next chunk as soon as this returns. Arrays split over several processes are passed
+    as they are: each process writes its own shards (Orbax copies them to host before
+    ``save`` returns, so donation stays safe).
     """
-    host = jax.device_get(states)
+    local = all(x.is_fully_addressable for x in jax.tree.leaves(states))
+    host = jax.device_get(states) if local else states
     mngr.save(
         int(step),
         args=ocp.args.Composite(
@@ -122,7 +125,11 @@ def restore(mngr: ocp.CheckpointManager, abstract_states, meta: dict, step: int 
     out = mngr.restore(
         step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_states))
     )
-    return out["state"], int(step)
+    # Orbax reads each target shard from the saved global arrays, so any device count
+    # works. The result must carry exactly the target shardings (those of a fresh start),
+    # or the chunk would compile again; device_put is a no-op where they already do.
+    where = jax.tree.map(lambda s: s.sharding, abstract_states)
+    return jax.device_put(out["state"], where), int(step)
 
 
 def close(mngr: ocp.CheckpointManager) -> None:

@@ -298,7 +298,7 @@ def split_indices(num_tasks: int, test_fraction: float, split_seed: int):
     if not 0.0 <= test_fraction < 1.0:
         raise ConfigError(f"test_fraction must be in [0, 1), got {test_fraction}.")
     num_test = int(round(test_fraction * num_tasks))
-    with jax.default_device(jax.devices("cpu")[0]):
+    with jax.default_device(jax.local_devices(backend="cpu")[0]):
         key = jax.random.key(split_seed, impl="threefry2x32")
         perm = np.asarray(jax.random.permutation(key, num_tasks)).astype(np.int32)
     return np.sort(perm[num_test:]), np.sort(perm[:num_test])

@@ -11,7 +11,9 @@ chunk bound memory.
 * reconstruction: z = μ(x), decoded mean x̂; MSE in normalised joint units (the paper's
   Rec_loss), joint errors in rad / m, pen-tip error by FK in m;
 * ISO 9283: n decodings z = μ + σ ε, attained = FK of the denormalised decodings,
-  commanded = FK of the task's own joints, AT and RT per task (``metrics.iso9283``).
+  commanded = FK of the task's own joints, AT and RT per task (``metrics.iso9283``);
+* for the MJX replay: the denormalised decoded means (``decoded_means``) and the n
+  decodings of the ISO pass (``decodings``), as joint paths.
 
 The noise of dataset row r is ``normal(fold_in(key, r))``: every model sees the same ε
 for the same task (common random numbers), and scores do not depend on chunking.
@@ -214,6 +216,52 @@ def iso_scores(encode_fn, decode_fn, params, joints, idx, robot, num_decodings, 
     fn = functools.partial(_iso_chunk, encode_fn, decode_fn, robot, int(num_decodings))
     tasks_per_chunk = max(1, int(batch) // int(num_decodings))
     return _map_chunks(fn, (params, joints, key), idx, tasks_per_chunk, "ISO 9283")
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _decoded_chunk(encode_fn, decode_fn, robot, params, joints, chunk):
+    x = joints[chunk]
+
+    def one(p):
+        mu, logvar = encode_fn(p, x)
+        return {
+            "joints": robot_lib.denormalize(decode_fn(p, mu), robot),
+            "kl": kl_per_code(mu, logvar),
+        }
+
+    return jax.vmap(one)(params)
+
+
+def decoded_means(encode_fn, decode_fn, params, joints, idx, robot, batch: int):
+    """Decoded means of every model on tasks ``idx``, denormalised (for the MJX replay).
+
+    Returns:
+      dict with ``joints`` [M, N, T, J] (rad, m) and ``kl`` [M, N, L] nats.
+    """
+    fn = functools.partial(_decoded_chunk, encode_fn, decode_fn, robot)
+    return _map_chunks(fn, (params, joints), idx, batch, "decoded means")
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2, 3))
+def _decodings_chunk(encode_fn, decode_fn, robot, num_decodings, params, joints, key, chunk):
+    x = joints[chunk]
+    keys = task_keys(key, chunk)  # the noise of _iso_chunk: the same n decodings
+
+    def one(p):
+        xs, _, _ = sample_decodings(encode_fn, decode_fn, p, x, keys, num_decodings)
+        return robot_lib.denormalize(xs, robot)
+
+    return jax.vmap(one)(params)
+
+
+def decodings(encode_fn, decode_fn, params, joints, idx, robot, num_decodings, key, batch):
+    """The n decodings that :func:`iso_scores` scores, denormalised (for the MJX replay).
+
+    Same key, same rows -> the same ε as ``iso_scores``. Returns [M, N, n, T, J] (rad, m).
+    """
+    fn = functools.partial(_decodings_chunk, encode_fn, decode_fn, robot, int(num_decodings))
+    tasks_per_chunk = max(1, int(batch) // int(num_decodings))
+    return _map_chunks(fn, (params, joints, key), idx, tasks_per_chunk, "decodings")
 
 
 def summarize_iso(scores, inactive_kl: float) -> list[dict]:

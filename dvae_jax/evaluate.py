@@ -10,6 +10,9 @@ For every trained model (the leading axis M of the stacked params):
   FK of the denormalised decoded joints, commanded = FK of the task's own joints;
 * the disentanglement suite (``metrics.compute_all``) on the encoder mean of dataset rows
   found by index arithmetic on the full factor grid;
+* ISO 9283 again with attained = the MJX-executed pen tip of each of the n decodings
+  (``eval.iso_executed``: a few test tasks, the same decodings;
+  ``replay_models.iso_executed``);
 * optionally, the MJX replay of the decoded means (``replay_report.replay_summary``).
 
 The batched, jitted passes are in ``decoding.py``; the report layout and the paper's
@@ -53,6 +56,13 @@ DISENTANGLEMENT_KEYS = (
 
 def _is_scalar(v) -> bool:
     return isinstance(v, int | float | np.number | np.ndarray | jax.Array) and np.ndim(v) == 0
+
+
+def _sweep_fields(meta: dict) -> dict:
+    """The swept hyperparameter of a models-table row (train.model_table), by name:
+    {"sweep": "gamma", "gamma": 10.0}; {"sweep": "beta"} for a beta sweep (or none)."""
+    name = str(meta.get("sweep", "beta"))
+    return {"sweep": name, name: float(meta[name])}
 
 
 def metric_overrides(eval_cfg) -> dict:
@@ -141,6 +151,8 @@ def check_eval_config(ev, num_test: int) -> None:
         problems.append(f"num_decodings = {ev.num_decodings}: ISO 9283 repeatability needs >= 2")
     if ev.decode_batch < 1 or ev.traversal_steps < 1:
         problems.append("decode_batch and traversal_steps must be >= 1")
+    if ev.iso_executed and ev.iso_executed_tasks < 1:
+        problems.append("iso_executed_tasks must be >= 1 (or iso_executed = False)")
     if len(ev.traversal_range) != 2 or len(ev.traversal_factors) != 5:
         problems.append("traversal_range needs (lo, hi); traversal_factors 5 factor classes")
     if problems:
@@ -204,6 +216,7 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
             "index": int(meta["index"]),
             "beta": float(meta["beta"]),
             "seed": int(meta["seed"]),
+            **_sweep_fields(meta),
         }
         entry.update({k: math.nan for k in DISENTANGLEMENT_KEYS})
         entry.update(row)
@@ -214,6 +227,7 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
         "by_beta": report_lib.aggregate_by_beta(models),
         "paper": report_lib.paper_table(),
         "settings": {
+            "objective": str(config.objective),
             "num_rec_tasks": len(rec_idx),
             "num_test_tasks": len(iso_idx),
             "num_decodings": int(ev.num_decodings),
@@ -257,7 +271,12 @@ def replay_decoded(config, ctx: EvalContext) -> list[dict]:
             shape_names=tuple(config.data.shapes),
             chunk_size=int(config.replay.chunk_size),
         )
-        meta = {"index": int(meta["index"]), "beta": float(meta["beta"]), "seed": int(meta["seed"])}
+        meta = {
+            "index": int(meta["index"]),
+            "beta": float(meta["beta"]),
+            "seed": int(meta["seed"]),
+            **_sweep_fields(meta),
+        }
         out.append({**meta, **summary})
         logging.info("replay of model %d/%d done", m + 1, len(ctx.models))
     return out
@@ -279,6 +298,10 @@ def evaluate_workdir(config, workdir: str) -> dict:
     report, ctx = evaluate_models(
         config, encode_fn, decode_fn, params, models_table, dataset, test_idx
     )
+    if config.eval.iso_executed:
+        from dvae_jax import replay_models
+
+        replay_models.add_iso_executed(report, config, ctx)
     if config.eval.replay:
         report["replay"] = replay_decoded(config, ctx)
     json_path, md_path = report_lib.write_report(report, workdir)

@@ -7,8 +7,10 @@ metrics.jsonl holds one JSON object per (logged step, model):
 
 ``step`` counts optimiser updates done; loss, rec, kl (nats per sample) and mse
 (normalised joint units^2 per value) are means over the steps since the previous row;
-``mig`` is present on rows where it was computed. Not named logging.py: it would shadow
-the standard library module for anything run from this directory.
+``mig`` is present on rows where it was computed. Objectives that sweep another
+hyperparameter add it by name (``"gamma": 10.0`` for factor_vae, objectives.SWEEPS) and
+log their own terms too (``tc``, ``dip``, ``capacity``, ``disc_loss``). Not named
+logging.py: it would shadow the standard library module for anything run from here.
 """
 
 from __future__ import annotations
@@ -67,6 +69,8 @@ def chunk_rows(step: int, epoch: float, models: list[dict], means: dict, extra=N
         i = m["index"]
         row = {"step": int(step), "epoch": round(float(epoch), 6), "model": i}
         row.update(beta=float(m["beta"]), seed=int(m["seed"]))
+        if m.get("sweep", "beta") != "beta":  # e.g. "gamma": 10.0 for factor_vae
+            row[m["sweep"]] = float(m[m["sweep"]])
         for name, v in {**means, **(extra or {})}.items():
             v = np.asarray(v[i])
             row[name] = float(v) if v.ndim == 0 else [float(a) for a in v]

@@ -1,4 +1,4 @@
-"""The 1-D convolutional beta-VAE of DESIGN 4 (Linen modules only).
+"""The 1-D convolutional beta-VAE of DESIGN 4 and FactorVAE's discriminator (Linen only).
 
 Shapes: B batch, T time (waypoints), J joints, L latent, C channels. Every module here is
 plain ``init``/``apply``, so a stack of parameters with a leading model axis M vmaps with
@@ -195,6 +195,25 @@ class VAE(nn.Module):
         return {"x_hat": self.decode(z), "mu": mu, "logvar": logvar, "z": z}
 
 
+class Discriminator(nn.Module):
+    """FactorVAE's density-ratio discriminator: z [B, L] -> logits [B, 2], float32.
+
+    Logit 0 is "z is a sample of q(z)", logit 1 "of prod_l q(z_l)" (objectives.py).
+    disentanglement_lib's ``fc_discriminator``: 6 dense layers of 1000, leaky ReLU (0.2).
+    Flax's default initialisers, as the VAE here (the library used TF's Glorot uniform).
+    """
+
+    num_layers: int = 6
+    hidden_dim: int = 1000
+
+    @nn.compact
+    def __call__(self, z):
+        h = z.astype(jnp.float32)
+        for _ in range(self.num_layers):
+            h = nn.leaky_relu(nn.Dense(self.hidden_dim)(h), negative_slope=0.2)
+        return nn.Dense(2)(h)
+
+
 def check_architecture(channels, num_points: int, kernel_size: int, conv_impl: str) -> None:
     """Raises ConfigError unless T halves cleanly through every stride-2 layer."""
     problems = []
@@ -229,3 +248,11 @@ def from_config(config) -> VAE:
         conv_impl=str(m.conv_impl),
         dtype=DTYPES[config.dtype],
     )
+
+
+def discriminator_from_config(config) -> Discriminator | None:
+    """FactorVAE's discriminator of ``config.discriminator``; None for other objectives."""
+    if config.objective != "factor_vae":
+        return None
+    d = config.discriminator
+    return Discriminator(num_layers=int(d.num_layers), hidden_dim=int(d.hidden_dim))

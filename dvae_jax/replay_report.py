@@ -13,7 +13,11 @@ of one shape (or of all tasks) holds:
   maxima over tasks and physics steps, per joint.
 * ``num_nan``, ``num_out_of_limits``, ``num_discontinuous`` (a task may be counted in
   more than one), ``num_force_saturated`` (informative), ``num_ok`` (none of the three
-  failures).
+  failures); ``status``: the same tasks counted once each (NaN, else out of limits, else
+  discontinuous, else ok), summing to ``num_tasks``.
+
+Given a trained workdir, ``--mode=replay`` adds a ``models`` section: every model's
+decoded test tasks and latent traversals (:mod:`dvae_jax.replay_models`).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import jax
 import numpy as np
 from absl import logging
 
+from dvae_jax import report as report_lib
 from dvae_jax import robot as robot_lib
 from dvae_jax.replay import Replayer, build_replayer, replay_tasks
 
@@ -52,9 +57,15 @@ def spread_indices(factor_sizes, num_tasks: int) -> np.ndarray:
     return np.ravel_multi_index(tuple(factors.T), tuple(sizes))
 
 
-def _group_stats(res: dict[str, np.ndarray], mask: np.ndarray) -> dict:
-    """Aggregates of the tasks in ``mask``: errors over the finite ones, flag counts."""
+def group_stats(res: dict[str, np.ndarray], mask: np.ndarray) -> dict:
+    """Aggregates of the tasks in ``mask``: errors over the finite ones, flag counts.
+
+    ``status`` counts each task once, by the first check it fails in the order NaN, out
+    of limits, discontinuous (else ok), so its four counts sum to ``num_tasks``.
+    """
     finite = mask & ~res["nan"]
+    oob = mask & ~res["nan"] & res["out_of_limits"]
+    disc = mask & ~res["nan"] & ~res["out_of_limits"] & res["discontinuous"]
 
     def agg(fn, x):
         return float(fn(x[finite])) if finite.any() else None
@@ -73,17 +84,23 @@ def _group_stats(res: dict[str, np.ndarray], mask: np.ndarray) -> dict:
         "num_discontinuous": int((mask & res["discontinuous"]).sum()),
         "num_force_saturated": int((mask & res["force_saturated"]).sum()),
         "num_ok": int((mask & res["ok"]).sum()),
+        "status": {
+            "nan": int((mask & res["nan"]).sum()),
+            "out_of_limits": int(oob.sum()),
+            "discontinuous": int(disc.sum()),
+            "ok": int((mask & res["ok"]).sum()),
+        },
     }
 
 
 def summarize(res: dict[str, np.ndarray], shape_ids=None, shape_names=()) -> dict:
     """JSON-ready summary of :func:`replay_tasks` output, overall and per shape."""
     n = res["ok"].shape[0]
-    out = {"num_tasks": int(n), "all": _group_stats(res, np.ones(n, bool))}
+    out = {"num_tasks": int(n), "all": group_stats(res, np.ones(n, bool))}
     if shape_ids is not None:
         shape_ids = np.asarray(shape_ids)
         out["by_shape"] = {
-            name: _group_stats(res, shape_ids == s) for s, name in enumerate(shape_names)
+            name: group_stats(res, shape_ids == s) for s, name in enumerate(shape_names)
         }
     return out
 
@@ -102,19 +119,43 @@ def replay_summary(joints, factors, rp: Replayer, *, shape_names, chunk_size: in
     return summarize(res, None if factors is None else np.asarray(factors)[:, 0], shape_names)
 
 
-def run_replay_mode(config, workdir: str) -> dict:
-    """``--mode=replay``: replays dataset tasks, writes replay.json and a paths figure.
+def is_trained_workdir(workdir: str) -> bool:
+    """Whether ``workdir`` holds checkpoints (then the replay covers the models too)."""
+    return (pathlib.Path(workdir) / "checkpoints").is_dir()
 
-    All tasks, or ``config.replay.num_tasks`` spread over the factors
-    (:func:`spread_indices`), in chunks of ``config.replay.chunk_size``. Writes
-    ``workdir/replay.json`` (:func:`summarize`, plus the settings) and
-    ``workdir/figures/replay_paths.png`` (commanded vs executed pen paths), and with
-    ``config.replay.render_gifs`` one rendered ``figures/replay_<shape>.gif`` per shape.
+
+def _first_per_shape(shape_ids, num_shapes: int, per_shape: int) -> np.ndarray:
+    """Positions of the first ``per_shape`` tasks of each shape, shape by shape."""
+    shape_ids = np.asarray(shape_ids)
+    return np.concatenate(
+        [np.flatnonzero(shape_ids == s)[:per_shape] for s in range(num_shapes)]
+    ).astype(np.int64)
+
+
+def run_replay_mode(config, workdir: str) -> dict:
+    """``--mode=replay``: replays dataset tasks (and trained models), writes replay.json.
+
+    Dataset tasks: all, or ``config.replay.num_tasks`` spread over the factors
+    (:func:`spread_indices`), in chunks of ``config.replay.chunk_size``: the top-level
+    ``num_tasks``, ``all`` and ``by_shape`` of ``workdir/replay.json`` (:func:`summarize`),
+    plus ``settings``. Given a trained workdir (``workdir/checkpoints`` exists), also every
+    model's decoded test tasks and latent traversals, under ``models``
+    (:func:`replay_models.replay_trained_models`).
+
+    Figures: ``figures/replay_paths.png`` (commanded vs executed pen paths of dataset
+    tasks), per figure model ``figures/replay_decoded_<model>.png`` (the same for decoded
+    tasks; commanded = FK of the decoded joints), and with ``config.replay.render_gifs``
+    one rendered ``figures/replay_<shape>.gif`` per shape.
     """
     from dvae_jax import data as data_lib
     from dvae_jax import render
 
     cfg = config.replay
+    trained = None
+    if is_trained_workdir(workdir):  # first, so a config that does not match fails early
+        from dvae_jax import train
+
+        trained = train.load_trained(config, workdir)
     robot = robot_lib.Scara.from_config(config.robot)
     rp = build_replayer(cfg, robot)
     sizes = data_lib.factor_sizes(config.data)
@@ -123,7 +164,6 @@ def run_replay_mode(config, workdir: str) -> dict:
     ds = data_lib.build_dataset(config.data, robot)
     factors = np.asarray(ds.factors)[idx]
     joints = np.asarray(robot_lib.denormalize(ds.joints[idx], robot))
-    del ds
     start = time.perf_counter()
     res = replay_tasks(rp, joints, cfg.chunk_size)
     seconds = time.perf_counter() - start
@@ -137,22 +177,48 @@ def run_replay_mode(config, workdir: str) -> dict:
         "seconds_with_compile": seconds,
         "device": str(jax.devices()[0]),
     }
+    # Paths figures: (file, joints [P, T, J], labels); replayed together below, one compile.
+    pick = _first_per_shape(factors[:, 0], sizes[0], cfg.figure_tasks_per_shape)
+    jobs = [("replay_paths.png", joints[pick], [config.data.shapes[s] for s in factors[pick, 0]])]
+    if trained is not None:
+        from dvae_jax import replay_models
+
+        _, test_idx = data_lib.split_indices(
+            int(ds.joints.shape[0]), config.data.test_fraction, config.data.split_seed
+        )
+        start = time.perf_counter()
+        models, settings, model_jobs = replay_models.replay_trained_models(
+            config, trained, rp, ds, test_idx
+        )
+        summary["models"] = models
+        summary["settings"]["models"] = {
+            **settings,
+            "seconds_with_compile": time.perf_counter() - start,
+        }
+        jobs += model_jobs
+    else:
+        logging.info("replay: no %s/checkpoints: dataset tasks only", workdir)
+    del ds
     work = pathlib.Path(workdir)
     (work / "figures").mkdir(parents=True, exist_ok=True)
-    (work / "replay.json").write_text(json.dumps(summary, indent=2) + "\n")
+    summary = report_lib.to_jsonable(summary)  # strict JSON: NaN -> null
+    (work / "replay.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
 
-    # A few tasks per shape, replayed again with their paths kept (a small second compile).
-    pick = np.concatenate(
-        [np.flatnonzero(factors[:, 0] == s)[: cfg.figure_tasks_per_shape] for s in range(sizes[0])]
-    )
-    paths = replay_tasks(rp, joints[pick], len(pick), return_paths=True)
-    render.plot_paths(
-        paths["ref_tip"],
-        paths["tip"],
-        [config.data.shapes[s] for s in factors[pick, 0]],
-        paths["max_error"],
-        work / "figures" / "replay_paths.png",
-    )
+    # The figures' tasks again with their paths kept: one more compile, of the chunk size
+    # the executed ISO 9283 pass of the evaluation uses too.
+    stacked = np.concatenate([q for _, q, _ in jobs])
+    paths = replay_tasks(rp, stacked, cfg.chunk_size, return_paths=True)
+    offset = 0
+    for name, q, labels in jobs:
+        sl = slice(offset, offset + len(q))
+        offset += len(q)
+        render.plot_paths(
+            paths["ref_tip"][sl],
+            paths["tip"][sl],
+            labels,
+            paths["max_error"][sl],
+            work / "figures" / name,
+        )
     if cfg.render_gifs:  # one GIF per shape; needs a GL backend (MUJOCO_GL=egl or osmesa)
         for s, name in enumerate(config.data.shapes):
             task = np.flatnonzero(factors[:, 0] == s)[:1]
@@ -175,4 +241,16 @@ def run_replay_mode(config, workdir: str) -> dict:
         a["num_discontinuous"],
         work / "replay.json",
     )
+    for m in summary.get("models", []):
+        d, tr = m["decoded"]["all"], m["traversals"]
+        logging.info(
+            "replay: model %d (beta=%g, seed %d): decoded %d/%d ok, mean error %.3g mm%s",
+            m["index"],
+            m["beta"],
+            m["seed"],
+            d["num_ok"],
+            d["num_tasks"],
+            1e3 * (d["mean_error_m"] or np.nan),
+            "" if tr is None else f"; traversals {tr['all']['num_ok']}/{tr['all']['num_tasks']} ok",
+        )
     return summary

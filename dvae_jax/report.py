@@ -5,7 +5,10 @@ float, units in the key: ``_m`` metres, ``_rad`` radians; ``X_std`` is the sprea
 over test tasks) and ``by_beta``: per β, the mean and the standard deviation over seeds
 (ddof = 1; 0 for a single seed) of every numeric field. The Markdown shows Table 3 with
 rows = metrics and columns = β (ours: mean ± std over seeds; the paper's value beside it),
-then the rows beyond the paper, then every model.
+then the rows beyond the paper, then every model. For an objective that sweeps another
+hyperparameter (``sweep`` in each entry: gamma, lambda_od or c_max), ``by_beta`` and the
+columns are per value of that one (keys such as ``"gamma=10"``), and the paper's
+β-VAE numbers are left out.
 """
 
 from __future__ import annotations
@@ -78,20 +81,44 @@ def beta_label(beta) -> str:
     return "VAE (β=1)" if float(beta) == 1.0 else f"β={float(beta):g}"
 
 
+# Symbols of the hyperparameters objectives sweep (objectives.SWEEPS).
+SYMBOLS = {"beta": "β", "gamma": "γ", "lambda_od": "λ_od", "c_max": "C_max"}
+
+
+def sweep_of(entry) -> tuple[str, float]:
+    """(swept hyperparameter, its value) of a model entry; ("beta", β) without "sweep"."""
+    name = str(entry.get("sweep", "beta"))
+    return name, float(entry[name])
+
+
+def group_key(entry) -> str:
+    """by_beta's key of a model entry: ``"5"`` for β = 5, ``"gamma=10"`` for γ = 10."""
+    name, value = sweep_of(entry)
+    return beta_key(value) if name == "beta" else f"{name}={value:g}"
+
+
+def group_label(agg) -> str:
+    name, value = agg.get("sweep", "beta"), float(agg.get("value", agg["beta"]))
+    return beta_label(value) if name == "beta" else f"{SYMBOLS.get(name, name)}={value:g}"
+
+
 def _is_number(v) -> bool:
     return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
 
 
 def aggregate_by_beta(models) -> dict:
-    """Per β: seeds, and mean / std over seeds (ddof = 1) of every numeric model field."""
+    """Per value of the swept hyperparameter (β, or γ, λ_od, C_max for the other
+    objectives; see :func:`group_key`): seeds, and mean / std over seeds (ddof = 1) of
+    every numeric model field."""
     groups: dict[str, list[dict]] = {}
     for entry in models:
-        groups.setdefault(beta_key(entry["beta"]), []).append(entry)
+        groups.setdefault(group_key(entry), []).append(entry)
     out = {}
-    for key in sorted(groups, key=float):
+    for key in sorted(groups, key=lambda k: sweep_of(groups[k][0])[1]):
         rows = groups[key]
-        fields = [k for k, v in rows[0].items() if _is_number(v) and k not in ("beta", "seed")]
-        fields = [k for k in fields if k != "index"]
+        name, value = sweep_of(rows[0])
+        skip = ("beta", "seed", "index", name)
+        fields = [k for k, v in rows[0].items() if _is_number(v) and k not in skip]
         mean, std = {}, {}
         for k in fields:
             vals = np.asarray([float(r.get(k, math.nan)) for r in rows], np.float64)
@@ -99,6 +126,8 @@ def aggregate_by_beta(models) -> dict:
             std[k] = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
         out[key] = {
             "beta": float(rows[0]["beta"]),
+            "sweep": name,
+            "value": value,
             "seeds": [int(r["seed"]) for r in rows],
             "num_seeds": len(rows),
             "mean": mean,
@@ -149,10 +178,10 @@ def _table(rows, by_beta, with_paper: bool) -> list[str]:
     head, rule = ["Metric"], ["---"]
     for agg in by_beta.values():
         seeds = f"{agg['num_seeds']} seed{'s' if agg['num_seeds'] > 1 else ''}"
-        head.append(f"{beta_label(agg['beta'])} ours ({seeds})")
+        head.append(f"{group_label(agg)} ours ({seeds})")
         rule.append("---:")
         if with_paper:
-            head.append(f"{beta_label(agg['beta'])} paper")
+            head.append(f"{group_label(agg)} paper")
             rule.append("---:")
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(rule) + "|"]
     for key, label in rows:
@@ -167,10 +196,11 @@ def _table(rows, by_beta, with_paper: bool) -> list[str]:
 
 
 def _model_table(models) -> list[str]:
-    head = ["model", "β", "seed"] + [h for _, h, _ in MODEL_COLUMNS]
+    name = sweep_of(models[0])[0] if models else "beta"
+    head = ["model", SYMBOLS.get(name, name), "seed"] + [h for _, h, _ in MODEL_COLUMNS]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---:"] * len(head)) + "|"]
     for m in models:
-        cells = [str(m["index"]), f"{float(m['beta']):g}", str(m["seed"])]
+        cells = [str(m["index"]), f"{sweep_of(m)[1]:g}", str(m["seed"])]
         for key, _, spread in MODEL_COLUMNS:
             v = m.get(key)
             cell = fmt(v)
@@ -185,10 +215,14 @@ def render_markdown(report: dict) -> str:
     """Report as Markdown: Table 3 (ours beside the paper's), extra rows, every model."""
     s = report.get("settings", {})
     by_beta = report["by_beta"]
+    objective = s.get("objective", "beta_vae")
+    # The paper's numbers are beta-VAE's: beside another objective they would mislead.
+    paper = objective == "beta_vae"
     lines = [
         "# dvae_jax evaluation report",
         "",
-        f"{len(report['models'])} models. Reconstruction on {s.get('num_rec_tasks', '?')} test "
+        f"{len(report['models'])} models ({objective}). Reconstruction on "
+        f"{s.get('num_rec_tasks', '?')} test "
         f"tasks (decoded mean, z = μ). ISO 9283 on {s.get('num_test_tasks', '?')} test tasks "
         f"with n = {s.get('num_decodings', '?')} decodings each (z ~ q(z|x)), attained = FK "
         "of the decoded joints; AT and RT are means over tasks of each task's worst point. "
@@ -199,7 +233,7 @@ def render_markdown(report: dict) -> str:
         "Ours: mean ± std over seeds of each model's value. Paper: the values we know; "
         "n/a where we have none (none are guessed).",
         "",
-        *_table(TABLE3_ROWS, by_beta, with_paper=True),
+        *_table(TABLE3_ROWS, by_beta, with_paper=paper),
         "",
         "## Beyond the paper",
         "",

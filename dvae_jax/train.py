@@ -3,7 +3,10 @@
 Models. ``config.betas`` x ``range(config.num_seeds)`` is flattened beta-major into the
 model axis M: model m has beta = betas[m // num_seeds] and seed id m % num_seeds. Every
 leaf of the stacked TrainState and every hparams array has M in front. The only
-``jax.vmap`` over M is in :func:`train_chunk`.
+``jax.vmap`` over M is in :func:`train_chunk`. Objectives other than beta_vae sweep
+their own hyperparameter the same way in place of beta (objectives.SWEEPS: gammas,
+lambda_ods, c_maxes); FactorVAE's discriminator and its Adam state are TrainState
+fields, updated in the same step by their own optimiser.
 
 Keys (typed, never stored): base = key(config.seed); model key = fold_in(base, seed id);
 init key = fold_in(model key, INIT_TAG); step key = fold_in(model key, step); the data
@@ -19,6 +22,11 @@ the last N_train mod B positions (a different remainder every epoch).
 Schedule. Adam at a constant learning rate (a per-model array injected every step):
 nothing depends on num_epochs, so raising it on a finished run continues the run and
 equals a run made with the larger value from the start.
+
+Devices (sharding.py). States, hparams and keys are placed with M split over the
+devices (``config.sharding = "models"``), or replicated with each model's batch split
+(``"batch"``); the train split is replicated. The chunk is the same jitted function on
+any placement: XLA partitions it from the inputs' shardings (tests/test_sharding.py).
 """
 
 from __future__ import annotations
@@ -39,13 +47,14 @@ import numpy as np
 import optax
 from absl import logging
 
-from dvae_jax import checkpoint, data, log, models, objectives
+from dvae_jax import checkpoint, data, log, models, objectives, sharding
 from dvae_jax import robot as robot_lib
 from dvae_jax.errors import ConfigError
 
 INIT_TAG = 0xFFFF_FFFF  # fold_in tags far above any step count
 SHUFFLE_TAG = 0xFFFF_FFFE
 MIG_TAG = 0xFFFF_FFFD  # folded into the base key: the fixed MIG subset of the grid
+DISC_TAG = 0xFFFF_FFFC  # FactorVAE: discriminator init (init key), code shuffle (step key)
 
 
 @flax.struct.dataclass
@@ -56,11 +65,15 @@ class TrainState:
       step: int32 [] optimiser updates done (strong type: a weak one recompiles on resume).
       params: the VAE's parameters, float32.
       opt_state: optax.inject_hyperparams(adam) state.
+      disc_params, disc_opt_state: FactorVAE's discriminator and its own Adam state
+        (optax.adam; its hyperparameters come from hparams); None for other objectives.
     """
 
     step: jax.Array
     params: Any
     opt_state: Any
+    disc_params: Any = None
+    disc_opt_state: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,50 +85,111 @@ class Setup:
     batch_size: int
     steps_per_epoch: int
     steps_per_chunk: int
+    # sharding.Placement.batch: constrains each model's batch [B, T, J] to be split over
+    # the devices (config.sharding = "batch"); None leaves placement to the inputs.
+    batch_sharding: Any = None
+    disc: models.Discriminator | None = None  # FactorVAE's discriminator, else None
 
 
 def optimizer(learning_rate) -> optax.GradientTransformation:
     return optax.inject_hyperparams(optax.adam)(learning_rate=learning_rate)
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _init_state(model: models.VAE, learning_rate, key) -> TrainState:
+def disc_optimizer(hp: dict) -> optax.GradientTransformation:
+    """FactorVAE's discriminator Adam from this model's hparams (its state does not
+    depend on them, so they are per-model arrays, not part of the checkpoint)."""
+    return optax.adam(hp["disc_learning_rate"], b1=hp["disc_b1"], b2=hp["disc_b2"], eps=1e-8)
+
+
+@functools.partial(jax.jit, static_argnums=0, static_argnames="disc")
+def _init_state(model: models.VAE, learning_rate, key, disc=None) -> TrainState:
     x = jnp.zeros((1, model.num_points, model.num_joints), jnp.float32)
     params = model.init(key, x, key)["params"]
     opt_state = optimizer(learning_rate).init(params)
-    return TrainState(step=jnp.zeros((), jnp.int32), params=params, opt_state=opt_state)
+    state = TrainState(step=jnp.zeros((), jnp.int32), params=params, opt_state=opt_state)
+    if disc is None:
+        return state
+    z = jnp.zeros((1, model.latent_dim), jnp.float32)
+    disc_params = disc.init(jax.random.fold_in(key, DISC_TAG), z)["params"]
+    disc_opt_state = optax.adam(1.0).init(disc_params)  # no hyperparameter in the state
+    return state.replace(disc_params=disc_params, disc_opt_state=disc_opt_state)
 
 
 def create_train_state(config, key) -> TrainState:
-    """One model's initial state from ``config.model`` and an init key."""
-    return _init_state(models.from_config(config), jnp.float32(config.learning_rate), key)
+    """One model's initial state from ``config.model`` (and ``config.discriminator`` for
+    factor_vae) and an init key."""
+    disc = models.discriminator_from_config(config)
+    model, lr = models.from_config(config), jnp.float32(config.learning_rate)
+    return _init_state(model, lr, key, disc=disc)
 
 
-def train_step(state: TrainState, hparams: dict, batch, key, *, model, objective: str):
-    """One model, one Adam step. Pure.
+def train_step(state: TrainState, hparams: dict, batch, key, *, model, objective: str, disc=None):
+    """One model, one Adam step (and, for factor_vae, one discriminator step). Pure.
 
     Args:
       state: one model's TrainState.
       hparams: this model's scalars (beta, rec_sigma, learning_rate, ...).
       batch: [B, T, J] float32 normalised joints.
-      key: typed key for the reparameterisation noise.
+      key: typed key for the reparameterisation noise (and FactorVAE's code shuffle).
       model: the VAE module. objective: ``config.objective``.
+      disc: FactorVAE's discriminator module, else None.
 
     Returns:
-      (new state, metrics): loss, rec, kl, mse scalars and kl_per_dim [L].
+      (new state, metrics): loss, rec, kl, mse scalars, kl_per_dim [L], and the
+      objective's extra terms (objectives.loss_fn; factor_vae adds disc_loss).
     """
 
     def loss(params):
         out = model.apply({"params": params}, batch, key)
-        return objectives.loss_fn(objective, hparams, batch, out, state.step)
+        if disc is not None:
+            # The discriminator's parameters are a constant of this loss: gamma * TC
+            # reaches the encoder through D(z) but never updates D.
+            out["disc_logits"] = disc.apply({"params": state.disc_params}, out["z"])
+        value, aux = objectives.loss_fn(objective, hparams, batch, out, state.step)
+        return value, (aux, out["z"])
 
-    (value, aux), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
+    (value, (aux, z)), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
     hyper = {**state.opt_state.hyperparams, "learning_rate": hparams["learning_rate"]}
     opt_state = state.opt_state._replace(hyperparams=hyper)
     updates, opt_state = optimizer(hparams["learning_rate"]).update(grads, opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
-    new = TrainState(step=state.step + 1, params=params, opt_state=opt_state)
-    return new, {"loss": value, **aux}
+    new = state.replace(step=state.step + 1, params=params, opt_state=opt_state)
+    metrics = {"loss": value, **aux}
+    if disc is not None:
+        new, metrics["disc_loss"] = discriminator_step(
+            new, hparams, z, jax.random.fold_in(key, DISC_TAG), disc=disc
+        )
+    return new, metrics
+
+
+def discriminator_step(state: TrainState, hparams: dict, z, key, *, disc):
+    """FactorVAE's discriminator update on the codes of this step's VAE forward pass.
+
+    Both updates of a step start from the same discriminator parameters, as the two
+    ``minimize`` ops of disentanglement_lib's train op: the VAE step above leaves
+    ``state.disc_params`` as they were.
+
+    Args:
+      state: one model's TrainState (disc_params, disc_opt_state are updated).
+      hparams: this model's scalars (disc_learning_rate, disc_b1, disc_b2).
+      z: [B, L] the sampled codes (no gradient reaches the encoder from here).
+      key: typed key of the per-column shuffle.
+
+    Returns:
+      (new state, the discriminator's loss before its update).
+    """
+    z = jax.lax.stop_gradient(z)
+    z_shuffled = objectives.shuffle_codes(key, z)
+
+    def loss(disc_params):
+        logits = disc.apply({"params": disc_params}, jnp.concatenate([z, z_shuffled]))
+        return objectives.discriminator_loss(logits[: z.shape[0]], logits[z.shape[0] :])
+
+    value, grads = jax.value_and_grad(loss)(state.disc_params)
+    tx = disc_optimizer(hparams)
+    updates, disc_opt_state = tx.update(grads, state.disc_opt_state, state.disc_params)
+    disc_params = optax.apply_updates(state.disc_params, updates)
+    return state.replace(disc_params=disc_params, disc_opt_state=disc_opt_state), value
 
 
 def epoch_order(model_key, epoch, num_train: int):
@@ -138,7 +212,9 @@ def train_chunk(states, hparams, train_x, model_keys, start, end, *, setup: Setu
     """
     bsz, spe = setup.batch_size, setup.steps_per_epoch
     num_train = train_x.shape[0]
-    step_fn = functools.partial(train_step, model=setup.model, objective=setup.objective)
+    # disc only where there is one, so a step without it keeps its two keywords.
+    extra = {} if setup.disc is None else {"disc": setup.disc}
+    step_fn = functools.partial(train_step, model=setup.model, objective=setup.objective, **extra)
 
     def one_model(state, hp, order, model_key, step, refresh):
         epoch, b = step // spe, step % spe
@@ -148,6 +224,8 @@ def train_chunk(states, hparams, train_x, model_keys, start, end, *, setup: Setu
             lambda: order,
         )
         batch = train_x[jax.lax.dynamic_slice_in_dim(order, b * bsz, bsz)]
+        if setup.batch_sharding is not None:
+            batch = jax.lax.with_sharding_constraint(batch, setup.batch_sharding)
         state, metrics = step_fn(state, hp, batch, jax.random.fold_in(model_key, step))
         return state, order, metrics
 
@@ -175,13 +253,29 @@ def train_chunk(states, hparams, train_x, model_keys, start, end, *, setup: Setu
 
 
 def model_table(config) -> list[dict]:
-    """[{"index": m, "beta": beta, "seed": seed id}] for m in 0..M-1, beta-major."""
+    """The models of the grid, value-major: m = (values[m // num_seeds], m % num_seeds).
+
+    Returns:
+      [{"index": m, "sweep": name, name: value, "beta": beta, "seed": seed id}] for m in
+      0..M-1, where name is the hyperparameter ``config.objective`` sweeps
+      (objectives.SWEEPS: "beta" for beta_vae and beta_tcvae, so then one key). ``beta``
+      is the objective's beta where it has one, else 1.0 (the KL weight of factor_vae
+      and dip_vae_*; annealed_vae has none).
+    """
+    name, values = objectives.sweep(config)
     s = int(config.num_seeds)
     return [
-        {"index": i * s + j, "beta": float(b), "seed": j}
-        for i, b in enumerate(config.betas)
+        # For name == "beta" the second "beta" entry is the one kept.
+        {"index": i * s + j, "sweep": name, "beta": 1.0, name: float(v), "seed": j}
+        for i, v in enumerate(values)
         for j in range(s)
     ]
+
+
+def describe_model(m: dict) -> str:
+    """``"beta=5.0, seed=0"`` (the swept hyperparameter and the seed id) of a table row."""
+    name = m.get("sweep", "beta")
+    return f"{name}={m[name]}, seed={m['seed']}"
 
 
 def model_keys(config, table: list[dict]):
@@ -192,31 +286,39 @@ def model_keys(config, table: list[dict]):
 
 def model_hparams(config, table: list[dict]) -> dict:
     """Per-model hyperparameter arrays [M]: the objective's plus the learning rate."""
-    hp = objectives.hparams(config, [m["beta"] for m in table])
+    hp = objectives.hparams(config, [m[m["sweep"]] for m in table])
     hp["learning_rate"] = jnp.full((len(table),), config.learning_rate, jnp.float32)
     return hp
 
 
-def _state_sharding():
+def _state_sharding(config, num_models: int, placement=None):
     # Fresh and restored states must agree on this (committed) placement, or the chunk
     # compiles again after a resume.
-    return jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    placement = sharding.plan(config, num_models) if placement is None else placement
+    return placement.models
 
 
-def init_states(config, keys) -> TrainState:
-    """Stacked initial states, one jitted init per model (so M cannot change a model)."""
+def init_states(config, keys, placement: sharding.Placement | None = None) -> TrainState:
+    """Stacked initial states, one jitted init per model (so M cannot change a model).
+
+    Args:
+      keys: [M] model keys, not yet placed. placement: default ``sharding.plan(config, M)``.
+    """
     model, lr = models.from_config(config), jnp.float32(config.learning_rate)
-    one = [_init_state(model, lr, jax.random.fold_in(k, INIT_TAG)) for k in keys]
-    return jax.device_put(jax.tree.map(lambda *xs: jnp.stack(xs), *one), _state_sharding())
+    disc = models.discriminator_from_config(config)  # FactorVAE's, else None
+    one = [_init_state(model, lr, jax.random.fold_in(k, INIT_TAG), disc=disc) for k in keys]
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *one)
+    return sharding.put(stacked, _state_sharding(config, len(one), placement))
 
 
-def abstract_states(config, num_models: int):
+def abstract_states(config, num_models: int, placement: sharding.Placement | None = None):
     """ShapeDtypeStructs of the stacked states, placed as :func:`init_states` places them."""
     model, lr = models.from_config(config), jnp.float32(config.learning_rate)
-    one = jax.eval_shape(functools.partial(_init_state, model), lr, jax.random.key(0))
-    sharding = _state_sharding()
+    disc = models.discriminator_from_config(config)  # FactorVAE's, else None
+    one = jax.eval_shape(functools.partial(_init_state, model, disc=disc), lr, jax.random.key(0))
+    where = _state_sharding(config, num_models, placement)
     return jax.tree.map(
-        lambda s: jax.ShapeDtypeStruct((num_models, *s.shape), s.dtype, sharding=sharding), one
+        lambda s: jax.ShapeDtypeStruct((num_models, *s.shape), s.dtype, sharding=where), one
     )
 
 
@@ -241,17 +343,15 @@ def validate_config(config) -> tuple[np.ndarray, np.ndarray]:
         if not ok:
             problems.append(msg)
 
-    betas = tuple(config.betas) if isinstance(config.betas, tuple | list) else None
-    need(betas, f"betas must be a non-empty tuple of floats, got {config.betas!r}")
-    for b in betas or ():
-        need(math.isfinite(float(b)) and float(b) >= 0.0, f"beta = {b} must be finite, >= 0")
-    need(
-        config.objective in objectives.OBJECTIVES,
-        f"objective = {config.objective!r} not in {objectives.OBJECTIVES}",
-    )
+    # The objective, its swept values (betas, gammas, ...) and its fixed hyperparameters.
+    problems.extend(objectives.config_problems(config))
     for name in _AT_LEAST_ONE:
         need(int(config[name]) >= 1, f"{name} = {config[name]} must be >= 1")
     need(int(config.mig_every_epochs) >= 0, "mig_every_epochs must be >= 0 (0 = never)")
+    need(
+        config.sharding in sharding.MODES,
+        f"sharding = {config.sharding!r} not in {sharding.MODES}",
+    )
     for name in ("rec_sigma", "learning_rate"):
         v = float(config[name])
         need(math.isfinite(v) and v > 0.0, f"{name} = {v} must be finite, > 0")
@@ -320,16 +420,25 @@ def _mig_probe(config, dataset, model):
     return probe
 
 
+def jit_chunk(placement: sharding.Placement):
+    """:func:`train_chunk` under jit, states donated. The inputs arrive placed; the new
+    states keep the model sharding and the metrics come back replicated, so every process
+    of a multi-host run can read them."""
+    return jax.jit(
+        train_chunk,
+        static_argnames="setup",
+        donate_argnums=0,
+        out_shardings=(placement.models, placement.replicated),
+    )
+
+
 def _check_finite(loss, start: int, table: list[dict], spe: int) -> None:
     """Raises FloatingPointError naming the first step and models with a non-finite loss."""
     bad = ~np.isfinite(loss)  # [steps, M]
     if not bad.any():
         return
     k = int(np.flatnonzero(bad.any(axis=1))[0])
-    names = "; ".join(
-        f"model {m} (beta={table[m]['beta']}, seed={table[m]['seed']})"
-        for m in np.flatnonzero(bad[k])
-    )
+    names = "; ".join(f"model {m} ({describe_model(table[m])})" for m in np.flatnonzero(bad[k]))
     step = start + k
     raise FloatingPointError(
         f"Non-finite loss at step {step} (epoch {step // spe}) for {names}. Training "
@@ -343,9 +452,12 @@ def train(config, workdir: str):
     Returns:
       (states with M in front, models table).
     """
+    sharding.initialize_distributed(config)  # before anything touches a device
     train_idx, _ = validate_config(config)
     os.makedirs(workdir, exist_ok=True)
-    checkpoint.write_config(config, workdir)
+    primary = jax.process_index() == 0  # the one process of a multi-host run that logs
+    if primary:
+        checkpoint.write_config(config, workdir)
     robot = robot_lib.Scara.from_config(config.robot)
     dataset = data.build_dataset(config.data, robot)
     train_x = dataset.joints[jnp.asarray(train_idx)]
@@ -353,16 +465,30 @@ def train(config, workdir: str):
     num_models, bsz = len(table), int(config.batch_size)
     spe = len(train_idx) // bsz
     model, k = models.from_config(config), int(config.steps_per_chunk)
-    setup = Setup(model, config.objective, bsz, spe, k)
+    placement = sharding.plan(config, num_models)
+    setup = Setup(
+        model,
+        config.objective,
+        bsz,
+        spe,
+        k,
+        batch_sharding=placement.batch,
+        disc=models.discriminator_from_config(config),
+    )
     hp, keys = model_hparams(config, table), model_keys(config, table)
 
     mngr = checkpoint.manager(workdir, int(config.keep))
     meta = checkpoint.fingerprint(config, table)
-    states, step = checkpoint.restore(mngr, abstract_states(config, num_models), meta)
+    abstract = abstract_states(config, num_models, placement)
+    states, step = checkpoint.restore(mngr, abstract, meta)
     if states is None:
-        states = init_states(config, keys)
+        states = init_states(config, keys, placement)
+    # Committed inputs carry the placement into the chunk; GSPMD propagates it inside.
+    hp, keys = sharding.put((hp, keys), placement.models)
+    train_x = sharding.put(train_x, placement.replicated)
+    logging.info("placement: %s", placement.describe())
     num_steps = int(config.num_epochs) * spe
-    grid = "; ".join(f"beta={m['beta']} seed={m['seed']}" for m in table)
+    grid = "; ".join(describe_model(m) for m in table)
     logging.info(
         "%d models (%s), %d train tasks, %d steps/epoch", num_models, grid, len(train_idx), spe
     )
@@ -372,8 +498,8 @@ def train(config, workdir: str):
     mig = _mig_probe(config, dataset, setup.model) if every else None
     every = every if mig else 0
 
-    chunk_fn = jax.jit(train_chunk, static_argnames="setup", donate_argnums=0)
-    writer = log.MetricsWriter(workdir, step)
+    chunk_fn = jit_chunk(placement)
+    writer = log.MetricsWriter(workdir, step) if primary else None
     progress = log.Progress(num_steps, num_models * bsz, step)
     pending, chunks = [], 0
     try:
@@ -387,12 +513,13 @@ def train(config, workdir: str):
             pending.append(metrics)
             prev, step, chunks = step, end, chunks + 1
             crossed = every and (step // spe) // every > (prev // spe) // every
-            extra = {"mig": mig(states.params)} if crossed else {}
+            extra = {"mig": mig(sharding.to_host(states.params, placement))} if crossed else {}
             if chunks % int(config.log_every_chunks) == 0 or step == num_steps or extra:
                 means = {
                     k: np.concatenate([p[k] for p in pending]).mean(axis=0) for k in pending[0]
                 }
-                writer.write(log.chunk_rows(step, step / spe, table, means, extra))
+                if writer:
+                    writer.write(log.chunk_rows(step, step / spe, table, means, extra))
                 rate, eta = progress.update(step)
                 log.progress_line(step, num_steps, step / spe, rate, eta, means)
                 pending = []
@@ -400,13 +527,18 @@ def train(config, workdir: str):
                 checkpoint.save(mngr, step, states, meta)
     finally:
         checkpoint.close(mngr)
-        writer.close()
+        if writer:
+            writer.close()
     return states, table
 
 
 def train_and_evaluate(config, workdir: str) -> None:
     """Trains (resuming from ``workdir``) and then evaluates, if evaluate.py exists yet."""
     train(config, workdir)
+    if jax.process_count() > 1:
+        # The evaluation reads every model on one device and writes one report.
+        logging.warning("multi-host run: evaluation skipped; run --mode=evaluate on one host.")
+        return
     if importlib.util.find_spec("dvae_jax.evaluate") is None:
         logging.warning("dvae_jax/evaluate.py is missing: evaluation skipped.")
         return
@@ -424,9 +556,9 @@ def load_trained(config, workdir: str):
     table = model_table(config)
     mngr = checkpoint.manager(workdir, int(config.keep))
     try:
-        states, _ = checkpoint.restore(
-            mngr, abstract_states(config, len(table)), checkpoint.fingerprint(config, table)
-        )
+        # One device whatever the run was sharded over: the evaluation goes model by model.
+        abstract = abstract_states(config, len(table), sharding.single_device())
+        states, _ = checkpoint.restore(mngr, abstract, checkpoint.fingerprint(config, table))
     finally:
         checkpoint.close(mngr)
     if states is None:

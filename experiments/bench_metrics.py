@@ -13,6 +13,7 @@ giving the speed ratio and the agreement of D, C and I. The table comes last.
 """
 
 import argparse
+import os
 import platform
 import time
 
@@ -53,7 +54,8 @@ def main():
     key = jax.random.key(args.seed)
     print(
         f"python {platform.python_version()}, numpy {np.__version__}, scikit-learn "
-        f"{sklearn.__version__}, jax {jax.__version__}; {platform.processor() or 'cpu'}"
+        f"{sklearn.__version__}, jax {jax.__version__}; {os.cpu_count()} CPUs; "
+        f"load average at start {os.getloadavg()[0]:.2f}"
     )
 
     rows, agreement = [], []
@@ -62,32 +64,33 @@ def main():
         represent = metrics.grid_representation(codes, sizes)
         scores, total = {}, 0.0
         for i, name in enumerate(metrics.METRIC_NAMES):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             out = metrics.run_metric(name, represent, sizes, jax.random.fold_in(key, i), **settings)
-            seconds = time.perf_counter() - start
+            seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
             total += seconds
             scores.update(out)
-            rows.append((label, name, seconds, out))
-            print(f"{label:12s} {name:10s} {seconds:7.2f} s  {out}", flush=True)
-        rows.append((label, "total", total, {}))
+            rows.append((label, name, seconds, cpu, out))
+            print(f"{label:12s} {name:10s} {seconds:7.2f} s ({cpu:.1f} s CPU)  {out}", flush=True)
+        rows.append((label, "total", total, float("nan"), {}))
         if not args.skip_sklearn:
             # The same points as ours: run_metric's DCI draws with fold_in(key, 1).
             k_train, k_test = jax.random.split(jax.random.fold_in(key, 1))
             f_train = utils.sample_factors(k_train, args.num_train, sizes)
             f_test = utils.sample_factors(k_test, args.num_test, sizes)
             z_train, z_test = represent(f_train), represent(f_test)
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             ref = metrics.dci(z_train, f_train, z_test, f_test, classifier="sklearn")
-            seconds = time.perf_counter() - start
+            seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
             ours = next(r for r in rows if r[0] == label and r[1] == "dci")
-            rows.append((label, "dci sklearn", seconds, ref))
-            agreement.append((label, ours[3], ref, seconds / ours[2]))
-            print(f"{label:12s} dci sklearn {seconds:7.2f} s  {ref}", flush=True)
+            rows.append((label, "dci sklearn", seconds, cpu, ref))
+            agreement.append((label, ours[4], ref, seconds / ours[2]))
+            print(f"{label:12s} dci sklearn {seconds:7.2f} s ({cpu:.1f} s CPU)  {ref}", flush=True)
 
-    print("\n| code | metric | seconds | scores |\n|---|---|---|---|")
-    for label, name, seconds, out in rows:
+    print(f"\nload average at end {os.getloadavg()[0]:.2f}")
+    print("\n| code | metric | wall s | CPU s | scores |\n|---|---|---|---|---|")
+    for label, name, seconds, cpu, out in rows:
         shown = ", ".join(f"{k} {v:.3f}" for k, v in out.items())
-        print(f"| {label} | {name} | {seconds:.1f} | {shown} |")
+        print(f"| {label} | {name} | {seconds:.1f} | {cpu:.1f} | {shown} |")
     if agreement:
         print("\n| code | D ours / sklearn | C ours / sklearn | I ours / sklearn | speed-up |")
         print("|---|---|---|---|---|")

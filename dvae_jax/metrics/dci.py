@@ -12,7 +12,7 @@ Entropies H_K, H_L use log base K and L (scipy's ``entropy`` normalises the rows
 base is 1, so per-code disentanglement (per-factor completeness) is defined as 1.
 
 The classifier is our exact re-implementation (``gbt.fit_gbt``) by default, or
-scikit-learn's own with ``classifier="sklearn"`` (about 5–10x slower here).
+scikit-learn's own with ``classifier="sklearn"`` (several times slower on 10,000 points).
 
 Shapes: N points, L code dimensions, K factors.
 """

@@ -1,0 +1,108 @@
+"""Table 3 across two machines: train on the GPU, fetch the parameters, evaluate anywhere.
+
+The device machine returns at most 8 files of 16 MB, and a checkpoint (parameters plus
+Adam state) of 9 models is ~100 MB, so the GPU run exports the parameters alone, one
+``params_beta<b>.npz`` per beta (~11 MB for 3 seeds), and the evaluation rebuilds the
+models from them.
+
+    # on the GPU machine, after training configs/sweep.py into runs/table3:
+    python experiments/table3.py --stage=export --config=configs/sweep.py \
+        --config.num_seeds=3 --workdir=runs/table3 --out=$OUT
+    # here: report.{json,md} and figures from the fetched files
+    python experiments/table3.py --stage=evaluate --config=configs/sweep.py \
+        --config.num_seeds=3 --workdir=experiments/results/table3 --params_dir=DIR
+"""
+
+import glob
+import json
+import os
+import shutil
+import sys
+import time
+
+import flax.traverse_util
+import jax.numpy as jnp
+import numpy as np
+from absl import app, flags, logging
+from ml_collections import config_flags
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from dvae_jax import data, decoding, evaluate, figures, models, train  # noqa: E402
+from dvae_jax import report as report_lib  # noqa: E402
+from dvae_jax import robot as robot_lib  # noqa: E402
+
+_CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.", lock_config=True)
+_WORKDIR = flags.DEFINE_string("workdir", None, "Trained workdir (export) or output (evaluate).")
+_STAGE = flags.DEFINE_enum("stage", None, ["export", "evaluate"], "What to do.")
+_OUT = flags.DEFINE_string("out", None, "export: folder for the npz files.")
+_PARAMS_DIR = flags.DEFINE_string("params_dir", None, "evaluate: folder of the npz files.")
+
+
+def export(config, workdir: str, out: str) -> None:
+    """Writes out/params_beta<b>.npz: flattened parameters [S, ...] and the models table."""
+    _, params, table = train.load_trained(config, workdir)
+    flat = flax.traverse_util.flatten_dict(params, sep="/")
+    os.makedirs(out, exist_ok=True)
+    for beta in sorted({m["beta"] for m in table}):
+        rows = [m for m in table if m["beta"] == beta]
+        idx = np.array([m["index"] for m in rows])
+        arrays = {k: np.asarray(v)[idx] for k, v in flat.items()}
+        path = os.path.join(out, f"params_beta{beta:g}.npz")
+        np.savez(path, models_table=json.dumps(rows), **arrays)
+        logging.info("wrote %s (%d models)", path, len(rows))
+    for name in ("metrics.jsonl", "config.json"):
+        if os.path.exists(os.path.join(workdir, name)):
+            shutil.copy(os.path.join(workdir, name), os.path.join(out, name))
+
+
+def load_params(params_dir: str):
+    """(params with M in front, models table) from the exported npz files, index order."""
+    parts, table = [], []
+    for path in glob.glob(os.path.join(params_dir, "params_beta*.npz")):
+        with np.load(path, allow_pickle=False) as f:
+            table += json.loads(str(f["models_table"]))
+            parts.append({k: f[k] for k in f.files if k != "models_table"})
+    order = np.argsort([m["index"] for m in table])
+    flat = {k: np.concatenate([p[k] for p in parts])[order] for k in parts[0]}
+    params = flax.traverse_util.unflatten_dict({k: jnp.asarray(v) for k, v in flat.items()},
+                                               sep="/")
+    return params, [table[i] for i in order]
+
+
+def evaluate_exported(config, workdir: str, params_dir: str) -> dict:
+    """evaluate.evaluate_workdir, with the parameters read from the exported files."""
+    t0 = time.time()
+    os.makedirs(workdir, exist_ok=True)
+    if os.path.exists(os.path.join(params_dir, "metrics.jsonl")):
+        shutil.copy(os.path.join(params_dir, "metrics.jsonl"), workdir)  # Fig. 6
+    robot = robot_lib.Scara.from_config(config.robot)
+    dataset = data.build_dataset(config.data, robot)
+    _, test_idx = data.split_indices(
+        int(dataset.joints.shape[0]), config.data.test_fraction, config.data.split_seed
+    )
+    params, table = load_params(params_dir)
+    encode_fn, decode_fn = decoding.model_fns(models.from_config(config))
+    report, ctx = evaluate.evaluate_models(
+        config, encode_fn, decode_fn, params, table, dataset, test_idx
+    )
+    if config.eval.replay:
+        report["replay"] = evaluate.replay_decoded(config, ctx)
+    report_lib.write_report(report, workdir)
+    if config.eval.figures:
+        figures.write_figures(config, workdir, report, ctx)
+    logging.info("evaluation of %d exported models done in %.1f s", len(table), time.time() - t0)
+    return report
+
+
+def main(argv):
+    del argv
+    if _STAGE.value == "export":
+        export(_CONFIG.value, _WORKDIR.value, _OUT.value)
+    else:
+        evaluate_exported(_CONFIG.value, _WORKDIR.value, _PARAMS_DIR.value)
+
+
+if __name__ == "__main__":
+    flags.mark_flags_as_required(["config", "workdir", "stage"])
+    app.run(main)
