@@ -65,8 +65,9 @@ def load_params(params_dir: str):
             parts.append({k: f[k] for k in f.files if k != "models_table"})
     order = np.argsort([m["index"] for m in table])
     flat = {k: np.concatenate([p[k] for p in parts])[order] for k in parts[0]}
-    params = flax.traverse_util.unflatten_dict({k: jnp.asarray(v) for k, v in flat.items()},
-                                               sep="/")
+    params = flax.traverse_util.unflatten_dict(
+        {k: jnp.asarray(v) for k, v in flat.items()}, sep="/"
+    )
     return params, [table[i] for i in order]
 
 
