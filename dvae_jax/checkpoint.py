@@ -27,6 +27,12 @@ from dvae_jax.errors import ConfigError
 
 def fingerprint(config, models: list[dict]) -> dict:
     """What must not change between the run that saved and the run that resumes."""
+    # The discriminator's shape only exists (and only matters) for FactorVAE.
+    disc = (
+        {"discriminator": config.discriminator.to_dict()}
+        if config.objective == "factor_vae"
+        else {}
+    )
     return {
         "models": models,
         "seed": int(config.seed),
@@ -36,6 +42,7 @@ def fingerprint(config, models: list[dict]) -> dict:
         "model": {k: v for k, v in config.model.to_dict().items() if k != "conv_impl"},
         "data": config.data.to_dict(),
         "robot": config.robot.to_dict(),
+        **disc,
     }
 
 

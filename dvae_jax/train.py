@@ -33,11 +33,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib
-import importlib.util
 import math
 import os
-import types
 from typing import Any
 
 import flax.struct
@@ -48,6 +45,7 @@ import optax
 from absl import logging
 
 from dvae_jax import checkpoint, data, log, models, objectives, sharding
+from dvae_jax import metrics as metrics_lib
 from dvae_jax import robot as robot_lib
 from dvae_jax.errors import ConfigError
 
@@ -387,26 +385,9 @@ def _encode_mean(model: models.VAE, params, x):
     return model.apply({"params": params}, x, method=models.VAE.encode)[0]
 
 
-def _find_mig():
-    """``mig(codes [N, L], factors [N, K], num_bins=20) -> float`` from dvae_jax.metrics
-    (exported by the package or in metrics/mig.py), or None while it does not exist."""
-    from dvae_jax import metrics as metrics_pkg
-
-    fn = getattr(metrics_pkg, "mig", None)
-    if fn is None and importlib.util.find_spec("dvae_jax.metrics.mig") is not None:
-        fn = importlib.import_module("dvae_jax.metrics.mig")
-    if isinstance(fn, types.ModuleType):
-        fn = getattr(fn, "mig", None)
-    return fn if callable(fn) else None
-
-
 def _mig_probe(config, dataset, model):
-    """``params [M, ...] -> MIG [M]`` of the encoder mean on a fixed random subset of the
-    full grid, or None (with a warning) while dvae_jax.metrics has no mig."""
-    mig_fn = _find_mig()
-    if mig_fn is None:
-        logging.warning("mig_every_epochs > 0 but dvae_jax.metrics has no mig yet: no MIG.")
-        return None
+    """``params [M, ...] -> MIG [M]``: the encoder mean on a fixed random subset of the
+    full grid (the same subset for every model and every epoch)."""
     n = dataset.joints.shape[0]
     key = jax.random.fold_in(jax.random.key(int(config.seed)), MIG_TAG)
     pick = jax.random.choice(key, n, (min(int(config.mig_num_samples), n),), replace=False)
@@ -415,7 +396,8 @@ def _mig_probe(config, dataset, model):
     def probe(params):
         num_models = jax.tree.leaves(params)[0].shape[0]
         one = [jax.tree.map(lambda a, m=m: a[m], params) for m in range(num_models)]
-        return np.asarray([mig_fn(np.asarray(_encode_mean(model, p, x)), factors) for p in one])
+        codes = [np.asarray(_encode_mean(model, p, x)) for p in one]
+        return np.asarray([metrics_lib.mig(c, factors) for c in codes])
 
     return probe
 
@@ -533,16 +515,13 @@ def train(config, workdir: str):
 
 
 def train_and_evaluate(config, workdir: str) -> None:
-    """Trains (resuming from ``workdir``) and then evaluates, if evaluate.py exists yet."""
+    """Trains (resuming from ``workdir``) and then evaluates the result."""
     train(config, workdir)
     if jax.process_count() > 1:
         # The evaluation reads every model on one device and writes one report.
         logging.warning("multi-host run: evaluation skipped; run --mode=evaluate on one host.")
         return
-    if importlib.util.find_spec("dvae_jax.evaluate") is None:
-        logging.warning("dvae_jax/evaluate.py is missing: evaluation skipped.")
-        return
-    from dvae_jax import evaluate
+    from dvae_jax import evaluate  # imports the metric suite and MJX: only when needed
 
     evaluate.evaluate_workdir(config, workdir)
 
