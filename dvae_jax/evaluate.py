@@ -86,13 +86,9 @@ def disentanglement(encode_fn, params, joints, sizes, key, overrides) -> list[di
       one dict per model with the scalar entries of compute_all's output (among them
       DISENTANGLEMENT_KEYS).
     """
-    import dvae_jax.metrics as metrics_lib  # the suite pulls in scikit-learn
+    from dvae_jax.metrics import compute_all  # the suite pulls in scikit-learn
 
     num_models = jax.tree.leaves(params)[0].shape[0]
-    compute_all = getattr(metrics_lib, "compute_all", None)
-    if compute_all is None:
-        logging.warning("dvae_jax.metrics.compute_all is missing: disentanglement skipped.")
-        return [{} for _ in range(num_models)]
     sizes = tuple(int(n) for n in sizes)
 
     @jax.jit
@@ -282,8 +278,13 @@ def replay_decoded(config, ctx: EvalContext) -> list[dict]:
     return out
 
 
-def evaluate_workdir(config, workdir: str) -> dict:
-    """``--mode=evaluate``: loads the trained models, writes report.{json,md} and figures."""
+def evaluate_workdir(config, workdir: str, trained=None) -> dict:
+    """``--mode=evaluate``: loads the trained models, writes report.{json,md} and figures.
+
+    Args:
+      trained: (model, params with M in front, models table) to evaluate instead of the
+        workdir's latest checkpoint (e.g. parameters exported from another machine).
+    """
     from dvae_jax import figures, train
 
     t0 = time.time()
@@ -292,7 +293,7 @@ def evaluate_workdir(config, workdir: str) -> dict:
     _, test_idx = data.split_indices(
         int(dataset.joints.shape[0]), config.data.test_fraction, config.data.split_seed
     )
-    model, params, models_table = train.load_trained(config, workdir)
+    model, params, models_table = trained or train.load_trained(config, workdir)
     encode_fn, decode_fn = dec_lib.model_fns(model)
     logging.info("evaluating %d models in %s", len(models_table), workdir)
     report, ctx = evaluate_models(

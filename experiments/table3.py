@@ -18,7 +18,6 @@ import json
 import os
 import shutil
 import sys
-import time
 
 import flax.traverse_util
 import jax.numpy as jnp
@@ -28,9 +27,7 @@ from ml_collections import config_flags
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from dvae_jax import data, decoding, evaluate, figures, models, train  # noqa: E402
-from dvae_jax import report as report_lib  # noqa: E402
-from dvae_jax import robot as robot_lib  # noqa: E402
+from dvae_jax import evaluate, models, train  # noqa: E402
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.", lock_config=True)
 _WORKDIR = flags.DEFINE_string("workdir", None, "Trained workdir (export) or output (evaluate).")
@@ -73,27 +70,11 @@ def load_params(params_dir: str):
 
 def evaluate_exported(config, workdir: str, params_dir: str) -> dict:
     """evaluate.evaluate_workdir, with the parameters read from the exported files."""
-    t0 = time.time()
     os.makedirs(workdir, exist_ok=True)
     if os.path.exists(os.path.join(params_dir, "metrics.jsonl")):
         shutil.copy(os.path.join(params_dir, "metrics.jsonl"), workdir)  # Fig. 6
-    robot = robot_lib.Scara.from_config(config.robot)
-    dataset = data.build_dataset(config.data, robot)
-    _, test_idx = data.split_indices(
-        int(dataset.joints.shape[0]), config.data.test_fraction, config.data.split_seed
-    )
     params, table = load_params(params_dir)
-    encode_fn, decode_fn = decoding.model_fns(models.from_config(config))
-    report, ctx = evaluate.evaluate_models(
-        config, encode_fn, decode_fn, params, table, dataset, test_idx
-    )
-    if config.eval.replay:
-        report["replay"] = evaluate.replay_decoded(config, ctx)
-    report_lib.write_report(report, workdir)
-    if config.eval.figures:
-        figures.write_figures(config, workdir, report, ctx)
-    logging.info("evaluation of %d exported models done in %.1f s", len(table), time.time() - t0)
-    return report
+    return evaluate.evaluate_workdir(config, workdir, (models.from_config(config), params, table))
 
 
 def main(argv):
