@@ -38,7 +38,8 @@ from absl import app, flags, logging
 sys.path.insert(0, ".")  # run from the repository root: configs/ is not a package
 from configs import default, quick, tiny  # noqa: E402
 from configs import objectives as objective_configs  # noqa: E402
-from dvae_jax import evaluate, objectives, plots, train  # noqa: E402
+from dvae_jax import evaluate, models, objectives, plots, train  # noqa: E402
+from dvae_jax import export as export_lib  # noqa: E402
 from dvae_jax import report as report_lib  # noqa: E402
 
 _WORKDIR = flags.DEFINE_string("workdir", None, "Output folder; one subfolder per objective.")
@@ -53,6 +54,15 @@ _DISC_WIDTH = flags.DEFINE_integer("disc_width", 0, "Discriminator width; 0 = 10
 _METRIC_TRAIN = flags.DEFINE_integer("metric_num_train", -1, "Metric points; -1 = size's.")
 _METRIC_TEST = flags.DEFINE_integer("metric_num_test", -1, "Metric test points; -1 = size's.")
 _FIGURES = flags.DEFINE_bool("figures", False, "Also each run's Figures 5-9.")
+_STAGE = flags.DEFINE_enum(
+    "stage", "all", ["all", "train", "evaluate"], "train, evaluate, or both (all)."
+)
+_EXPORT = flags.DEFINE_string(
+    "export_dir", None, "train: also write <dir>/<objective>.npz and train_times.json."
+)
+_PARAMS_DIR = flags.DEFINE_string(
+    "params_dir", None, "evaluate: read the parameters from --export_dir's files here."
+)
 flags.mark_flag_as_required("workdir")
 
 COLUMNS = (  # report.json key, table header
@@ -170,24 +180,41 @@ def figure(rows: list[dict], path: str) -> str:
     return plots.save_figure(fig, path)
 
 
-def main(argv):
-    del argv
-    unknown = set(_OBJECTIVES.value) - set(objectives.OBJECTIVES)
-    if unknown:
-        raise app.UsageError(f"unknown objectives {sorted(unknown)}")
-    os.makedirs(_WORKDIR.value, exist_ok=True)
-    rows, timings = [], []
-    for name in _OBJECTIVES.value:
+def train_stage(names: list[str]) -> dict[str, float]:
+    """Trains each objective into <workdir>/<name>; returns the seconds each took."""
+    times = {}
+    for name in names:
         config = objective_config(name)
         workdir = os.path.join(_WORKDIR.value, name)
         t0 = time.perf_counter()
         train.train(config, workdir)
-        train_s = time.perf_counter() - t0
+        times[name] = time.perf_counter() - t0
+        logging.info("%s: trained in %.1f s", name, times[name])
+        if _EXPORT.value:  # parameters alone: 3.5 MB per model of the default network
+            _, params, table = train.load_trained(config, workdir)
+            path = os.path.join(_EXPORT.value, f"{name}.npz")
+            export_lib.save_params(path, params, table, range(len(table)))
+            with open(os.path.join(_EXPORT.value, "train_times.json"), "w") as f:
+                json.dump(times, f, indent=1)
+    return times
+
+
+def evaluate_stage(names: list[str], times: dict[str, float]) -> None:
+    """Evaluates each objective, writes compare.{json,md,png} and prints the table."""
+    rows, timings = [], []
+    for name in names:
+        config = objective_config(name)
+        workdir = os.path.join(_WORKDIR.value, name)
+        trained = None
+        if _PARAMS_DIR.value:
+            params, table = export_lib.load_params([os.path.join(_PARAMS_DIR.value, f"{name}.npz")])
+            trained = (models.from_config(config), params, table)
         t0 = time.perf_counter()
-        report = evaluate.evaluate_workdir(config, workdir)
+        report = evaluate.evaluate_workdir(config, workdir, trained)
         eval_s = time.perf_counter() - t0
+        train_s = float(times.get(name, math.nan))
         timings.append((name, train_s, eval_s))
-        logging.info("%s: trained in %.1f s, evaluated in %.1f s", name, train_s, eval_s)
+        logging.info("%s: evaluated in %.1f s", name, eval_s)
         rows += rows_of(name, report, train_s)
     with open(os.path.join(_WORKDIR.value, "compare.json"), "w") as f:
         json.dump(report_lib.to_jsonable({"size": _SIZE.value, "rows": rows}), f, indent=1)
@@ -199,6 +226,25 @@ def main(argv):
     for name, ts, es in timings:
         print(f"{name}: train {ts:.1f} s, evaluate {es:.1f} s")
     print(table)
+
+
+def main(argv):
+    del argv
+    names = list(_OBJECTIVES.value)
+    unknown = set(names) - set(objectives.OBJECTIVES)
+    if unknown:
+        raise app.UsageError(f"unknown objectives {sorted(unknown)}")
+    if _STAGE.value == "evaluate" and _EXPORT.value:
+        raise app.UsageError("--export_dir is for --stage=train; evaluate reads --params_dir")
+    os.makedirs(_WORKDIR.value, exist_ok=True)
+    times = {}
+    if _STAGE.value in ("all", "train"):
+        times = train_stage(names)
+    elif _PARAMS_DIR.value and os.path.exists(os.path.join(_PARAMS_DIR.value, "train_times.json")):
+        with open(os.path.join(_PARAMS_DIR.value, "train_times.json")) as f:
+            times = json.load(f)
+    if _STAGE.value in ("all", "evaluate"):
+        evaluate_stage(names, times)
 
 
 if __name__ == "__main__":

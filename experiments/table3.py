@@ -14,20 +14,17 @@ models from them.
 """
 
 import glob
-import json
 import os
 import shutil
 import sys
 
-import flax.traverse_util
-import jax.numpy as jnp
-import numpy as np
 from absl import app, flags, logging
 from ml_collections import config_flags
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from dvae_jax import evaluate, models, train  # noqa: E402
+from dvae_jax import export as export_lib  # noqa: E402
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.", lock_config=True)
 _WORKDIR = flags.DEFINE_string("workdir", None, "Trained workdir (export) or output (evaluate).")
@@ -37,35 +34,17 @@ _PARAMS_DIR = flags.DEFINE_string("params_dir", None, "evaluate: folder of the n
 
 
 def export(config, workdir: str, out: str) -> None:
-    """Writes out/params_beta<b>.npz: flattened parameters [S, ...] and the models table."""
+    """Writes out/params_beta<b>.npz (export.save_params), one per beta, and the logs."""
     _, params, table = train.load_trained(config, workdir)
-    flat = flax.traverse_util.flatten_dict(params, sep="/")
-    os.makedirs(out, exist_ok=True)
     for beta in sorted({m["beta"] for m in table}):
-        rows = [m for m in table if m["beta"] == beta]
-        idx = np.array([m["index"] for m in rows])
-        arrays = {k: np.asarray(v)[idx] for k, v in flat.items()}
-        path = os.path.join(out, f"params_beta{beta:g}.npz")
-        np.savez(path, models_table=json.dumps(rows), **arrays)
+        rows = [m["index"] for m in table if m["beta"] == beta]
+        path = export_lib.save_params(
+            os.path.join(out, f"params_beta{beta:g}.npz"), params, table, rows
+        )
         logging.info("wrote %s (%d models)", path, len(rows))
     for name in ("metrics.jsonl", "config.json"):
         if os.path.exists(os.path.join(workdir, name)):
             shutil.copy(os.path.join(workdir, name), os.path.join(out, name))
-
-
-def load_params(params_dir: str):
-    """(params with M in front, models table) from the exported npz files, index order."""
-    parts, table = [], []
-    for path in glob.glob(os.path.join(params_dir, "params_beta*.npz")):
-        with np.load(path, allow_pickle=False) as f:
-            table += json.loads(str(f["models_table"]))
-            parts.append({k: f[k] for k in f.files if k != "models_table"})
-    order = np.argsort([m["index"] for m in table])
-    flat = {k: np.concatenate([p[k] for p in parts])[order] for k in parts[0]}
-    params = flax.traverse_util.unflatten_dict(
-        {k: jnp.asarray(v) for k, v in flat.items()}, sep="/"
-    )
-    return params, [table[i] for i in order]
 
 
 def evaluate_exported(config, workdir: str, params_dir: str) -> dict:
@@ -73,7 +52,9 @@ def evaluate_exported(config, workdir: str, params_dir: str) -> dict:
     os.makedirs(workdir, exist_ok=True)
     if os.path.exists(os.path.join(params_dir, "metrics.jsonl")):
         shutil.copy(os.path.join(params_dir, "metrics.jsonl"), workdir)  # Fig. 6
-    params, table = load_params(params_dir)
+    params, table = export_lib.load_params(
+        sorted(glob.glob(os.path.join(params_dir, "params_beta*.npz")))
+    )
     return evaluate.evaluate_workdir(config, workdir, (models.from_config(config), params, table))
 
 
