@@ -1,9 +1,10 @@
 """The paper's Figures 5-9 as PNG files in ``workdir/figures/``.
 
-* Fig. 5 ``fig5_tradeoff.png``: Rec_loss against MIG, one point per model coloured by β,
-  the per-β mean with its seed spread (± std) as error bars.
+* Fig. 5 ``fig5_tradeoff.png``: Rec_loss against MIG, one point per model coloured by β
+  (or the objective's swept hyperparameter), the per-value mean with its seed spread
+  (± std) as error bars.
 * Fig. 6 ``fig6_training.png``: training MSE (or the reconstruction term), KL and MIG
-  over epochs, from ``metrics.jsonl``, per β, mean over seeds.
+  over epochs, from ``metrics.jsonl``, per β (or swept value), mean over seeds.
 * Fig. 7 ``fig7_reconstructions_<model>.png``: test tasks per shape on the canvas, the
   original dashed and the decoded mean solid.
 * Fig. 8 ``fig8_traversals_<model>.png``: one row per code, columns sweep that code over
@@ -29,12 +30,36 @@ import numpy as np
 from absl import logging
 
 from dvae_jax import data, decoding, plots
+from dvae_jax import report as report_lib
+
+# The hyperparameters other than beta that an objective sweeps (objectives.SWEEPS).
+_OTHER_SWEEPS = tuple(k for k in report_lib.SYMBOLS if k != "beta")
 
 
-def _beta_colours(betas):
+def swept(entry) -> tuple[str, float]:
+    """(swept hyperparameter, value) of a report model entry or a metrics.jsonl row.
+
+    Report entries name it (``"sweep"``); a metrics.jsonl row holds the objective's own
+    field (``gamma``, ``lambda_od``, ``c_max``) beside ``beta``, which is then 1.
+    """
+    if "sweep" in entry:
+        return report_lib.sweep_of(entry)
+    for name in _OTHER_SWEEPS:
+        if name in entry:
+            return name, float(entry[name])
+    return "beta", float(entry["beta"])
+
+
+def _label(name: str, value: float) -> str:
+    if name == "beta":
+        return report_lib.beta_label(value)
+    return f"{report_lib.SYMBOLS.get(name, name)}={value:g}"
+
+
+def _colours(values):
     import matplotlib
 
-    uniq = sorted({float(b) for b in betas})
+    uniq = sorted({float(b) for b in values})
     cmap = matplotlib.colormaps["viridis"]
     return {b: cmap(i / max(1, len(uniq) - 1) * 0.85) for i, b in enumerate(uniq)}
 
@@ -47,17 +72,22 @@ def _seed_std(v):
 
 
 def fig5_tradeoff(models, path: str) -> str:
-    """Rec_loss vs MIG: models = report entries with beta, seed, rec_loss, mig."""
+    """Rec_loss vs MIG: models = report entries with (sweep,) beta, seed, rec_loss, mig.
+
+    One colour per value of the swept hyperparameter (β, or the objective's own).
+    """
     fig, axes = plots.new_figure(1, 1, panel_inches=5.0)
     ax = axes[0, 0]
-    colours = _beta_colours([m["beta"] for m in models])
+    name = swept(models[0])[0]
+    symbol = report_lib.SYMBOLS.get(name, name)
+    colours = _colours([swept(m)[1] for m in models])
     mig = np.asarray([m.get("mig", math.nan) for m in models], np.float64)
     use_mig = bool(np.isfinite(mig).any())
-    for beta, colour in colours.items():
-        group = [m for m in models if float(m["beta"]) == beta]
-        x = np.asarray([m["mig"] if use_mig else m["beta"] for m in group], np.float64)
+    for value, colour in colours.items():
+        group = [m for m in models if swept(m)[1] == value]
+        x = np.asarray([m["mig"] if use_mig else value for m in group], np.float64)
         y = np.asarray([m["rec_loss"] for m in group], np.float64)
-        label = "VAE (β=1)" if beta == 1.0 else f"β={beta:g}"
+        label = _label(name, value)
         ax.scatter(
             x,
             y,
@@ -77,7 +107,7 @@ def fig5_tradeoff(models, path: str) -> str:
             mec="k",
             capsize=3,
         )
-    ax.set_xlabel("MIG (higher = more disentangled)" if use_mig else "β (MIG not computed)")
+    ax.set_xlabel("MIG (higher = more disentangled)" if use_mig else f"{symbol} (MIG not computed)")
     ax.set_ylabel("Rec_loss: MSE of the decoded mean (normalised joints)")
     if not use_mig:
         ax.set_xscale("log")
@@ -87,7 +117,7 @@ def fig5_tradeoff(models, path: str) -> str:
     else:
         ax.ticklabel_format(axis="y", useOffset=False)
     ax.set_title(
-        "β trade-off: reconstruction vs disentanglement\n(diamonds: mean ± std over seeds)"
+        f"{symbol} trade-off: reconstruction vs disentanglement\n(diamonds: mean ± std over seeds)"
     )
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.legend(fontsize=8)
@@ -107,19 +137,20 @@ def read_metrics_jsonl(path: str) -> list[dict]:
 
 
 def training_curves(rows, field: str) -> dict:
-    """Per β: (epochs [S], values [S]), the mean over seeds of ``field`` at each step."""
+    """Per swept value (β or the objective's own): (epochs [S], values [S]), the mean
+    over seeds of ``field`` at each step."""
     acc: dict[float, dict[int, list]] = {}
     for r in rows:
         v = r.get(field)
         if v is None or not math.isfinite(float(v)):
             continue
-        acc.setdefault(float(r["beta"]), {}).setdefault(int(r["step"]), []).append(
+        acc.setdefault(swept(r)[1], {}).setdefault(int(r["step"]), []).append(
             (float(r.get("epoch", r["step"])), float(v))
         )
     out = {}
-    for beta, steps in sorted(acc.items()):
+    for value, steps in sorted(acc.items()):
         keys = sorted(steps)
-        out[beta] = (
+        out[value] = (
             np.asarray([np.mean([e for e, _ in steps[k]]) for k in keys]),
             np.asarray([np.mean([v for _, v in steps[k]]) for k in keys]),
         )
@@ -127,9 +158,10 @@ def training_curves(rows, field: str) -> dict:
 
 
 def fig6_training(rows, path: str) -> str:
-    """Reconstruction term, KL and MIG over epochs (per β, mean over seeds)."""
+    """Reconstruction term, KL and MIG over epochs (per swept value, mean over seeds)."""
     fig, axes = plots.new_figure(1, 3, panel_inches=3.6)
-    colours = _beta_colours([r["beta"] for r in rows])
+    name = swept(rows[0])[0] if rows else "beta"
+    colours = _colours([swept(r)[1] for r in rows])
     # The batch MSE in normalised joint units (the paper's Rec_loss) where it is logged,
     # else the reconstruction term of the loss, whose scale depends on rec_sigma.
     rec = "mse" if any("mse" in r for r in rows) else "rec"
@@ -140,15 +172,14 @@ def fig6_training(rows, path: str) -> str:
     )
     for ax, (field, ylabel, log) in zip(axes[0], panels, strict=True):
         curves = training_curves(rows, field)
-        for beta, (epoch, value) in curves.items():
-            label = "VAE (β=1)" if beta == 1.0 else f"β={beta:g}"
+        for key, (epoch, value) in curves.items():
             ax.plot(
                 epoch,
                 value,
                 "-o" if len(epoch) < 30 else "-",
                 ms=3,
-                color=colours[beta],
-                label=label,
+                color=colours[key],
+                label=_label(name, key),
             )
         if not curves:
             ax.text(0.5, 0.5, f"no '{field}' in metrics.jsonl", ha="center", transform=ax.transAxes)
@@ -283,12 +314,13 @@ def fig9_xy(commanded, samples, mean, accuracy, repeatability, labels, path, tit
 
 
 def figure_models(models, all_models: bool) -> list[int]:
-    """Positions in ``models`` that get Figures 7-9: all, or the first seed of each β."""
+    """Positions in ``models`` that get Figures 7-9: all, or the first seed of each value
+    of the swept hyperparameter (β or the objective's own)."""
     if all_models:
         return list(range(len(models)))
     first: dict[float, int] = {}
     for i, m in enumerate(models):
-        first.setdefault(float(m["beta"]), i)
+        first.setdefault(swept(m)[1], i)
     return sorted(first.values())
 
 
@@ -375,8 +407,9 @@ def write_figures(config, workdir: str, report: dict, ctx) -> list[str]:
 
     for m in figure_models(models, bool(ev.figure_all_models)):
         entry = models[m]
-        tag = f"model{entry['index']}_beta{entry['beta']:g}_seed{entry['seed']}"
-        title = f"(β={entry['beta']:g}, seed {entry['seed']})"
+        name, value = swept(entry)
+        tag = f"model{entry['index']}_{name}{value:g}_seed{entry['seed']}"
+        title = f"({report_lib.SYMBOLS.get(name, name)}={value:g}, seed {entry['seed']})"
         a = arrays_fn(ctx.params, m, ctx.dataset.joints, rows7, ref_row, rows9, values, iso_key)
         a = jax.device_get(a)
         orig, dec = np.split(a["orig7"], splits), np.split(a["dec7"], splits)

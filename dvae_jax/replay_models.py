@@ -118,7 +118,8 @@ def _model_meta(meta) -> dict:
 
 
 def _model_tag(entry) -> str:
-    return f"model{entry['index']}_beta{entry['beta']:g}_seed{entry['seed']}"
+    name, value = figures.swept(entry)
+    return f"model{entry['index']}_{name}{value:g}_seed{entry['seed']}"
 
 
 def replay_trained_models(config, trained, rp: Replayer, dataset, test_idx):
@@ -190,7 +191,9 @@ def replay_trained_models(config, trained, rp: Replayer, dataset, test_idx):
     jobs = []
     for m in figures.figure_models(models, bool(ev.figure_all_models)):
         e = models[m]
-        labels = [f"β={e['beta']:g} s{e['seed']} {names[int(s)]}" for s in shape_ids[pick]]
+        name, value = figures.swept(e)
+        symbol = f"{report_lib.SYMBOLS.get(name, name)}={value:g}"
+        labels = [f"{symbol} s{e['seed']} {names[int(s)]}" for s in shape_ids[pick]]
         jobs.append((f"replay_decoded_{_model_tag(e)}.png", q_dec[m, pick], labels))
     return models, settings, jobs
 

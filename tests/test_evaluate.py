@@ -295,3 +295,26 @@ def test_traversal_codes_and_figure_models():
         np.testing.assert_allclose(z[l][:, others], np.tile(np.asarray(mu)[others], (3, 1)))
     assert figures.figure_models(MODELS, all_models=False) == [0, 2]
     assert figures.figure_models(MODELS, all_models=True) == [0, 1, 2]
+
+
+def test_figures_group_by_the_objectives_own_hyperparameter(tmp_path):
+    # FactorVAE models all have beta = 1: grouping by beta would lump gamma 10 and 20.
+    models = [
+        {"index": 0, "sweep": "gamma", "gamma": 10.0, "beta": 1.0, "seed": 0},
+        {"index": 1, "sweep": "gamma", "gamma": 10.0, "beta": 1.0, "seed": 1},
+        {"index": 2, "sweep": "gamma", "gamma": 20.0, "beta": 1.0, "seed": 0},
+    ]
+    assert figures.figure_models(models, all_models=False) == [0, 2]
+    # metrics.jsonl rows carry the field (no "sweep" key).
+    rows = [
+        {"step": s, "epoch": s / 10, "gamma": g, "beta": 1.0, "seed": 0, "kl": g + s}
+        for g in (10.0, 20.0)
+        for s in (10, 20)
+    ]
+    curves = figures.training_curves(rows, "kl")
+    assert sorted(curves) == [10.0, 20.0]
+    np.testing.assert_allclose(curves[20.0][1], [30.0, 40.0])
+    for m, (r, v) in zip(models, [(1e-3, 0.1), (2e-3, 0.2), (3e-3, 0.3)], strict=True):
+        m.update(rec_loss=r, mig=v)
+    path = figures.fig5_tradeoff(models, str(tmp_path / "fig5.png"))
+    assert os.path.getsize(path) > 0
