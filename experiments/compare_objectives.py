@@ -48,6 +48,7 @@ _SIZE = flags.DEFINE_enum("size", "full", ["full", "quick", "tiny"], "Task grid 
 _EPOCHS = flags.DEFINE_integer("num_epochs", 0, "Epochs; 0 keeps the size's (100, 10, 3).")
 _VALUES = flags.DEFINE_integer("num_values", 6, "Swept values per objective (1..6).")
 _SEEDS = flags.DEFINE_integer("num_seeds", 1, "Seeds per value.")
+_DTYPE = flags.DEFINE_enum("dtype", "", ["", "float32", "bfloat16"], "Compute dtype; '' = size's.")
 _ANNEAL = flags.DEFINE_float("anneal_fraction", 1.0 / 3.0, "C(t) reaches c_max at this part.")
 _DISC_LAYERS = flags.DEFINE_integer("disc_layers", 0, "FactorVAE discriminator depth; 0 = 6.")
 _DISC_WIDTH = flags.DEFINE_integer("disc_width", 0, "Discriminator width; 0 = 1000.")
@@ -92,6 +93,8 @@ def objective_config(name: str):
     config.num_seeds = _SEEDS.value
     if _EPOCHS.value:
         config.num_epochs = _EPOCHS.value
+    if _DTYPE.value:
+        config.dtype = _DTYPE.value
     if _DISC_LAYERS.value:
         config.discriminator.num_layers = _DISC_LAYERS.value
     if _DISC_WIDTH.value:
