@@ -96,7 +96,7 @@ def _check_exact(x, y, stages=100):
     if tie is not None:
         return (0, ours, ref) if tie == 0 else _check_exact(x, y, tie)
     np.testing.assert_array_equal(ours.predict_train(), ref.predict(x))
-    raw = ref._raw_predict(x).reshape(len(x), -1)
+    raw = ref.decision_function(x).reshape(len(x), -1)
     np.testing.assert_allclose(ours.train_raw, raw, atol=1e-10)
     np.testing.assert_allclose(ours.feature_importances_, expected, atol=1e-9)
     np.testing.assert_allclose(ours.feature_importances_, ref.feature_importances_, atol=0.02)
@@ -133,7 +133,9 @@ def test_ties_and_sub_threshold_gaps_follow_sklearn():
     ours = fit_gbt(x, [y], n_estimators=30)[0]
     ref = sklearn.ensemble.GradientBoostingClassifier(n_estimators=30, random_state=0).fit(x, y)
     np.testing.assert_array_equal(ours.predict_train(), ref.predict(x))
-    np.testing.assert_allclose(ours.train_raw, ref._raw_predict(x), atol=1e-10)
+    np.testing.assert_allclose(
+        ours.train_raw, ref.decision_function(x).reshape(len(x), -1), atol=1e-10
+    )
     assert ours.feature_importances_[3] == 0.0  # the constant feature never splits
 
 
