@@ -1,15 +1,6 @@
-"""The dSprites-like robot dataset (DESIGN 3): factor grid, canvas transform, build, split.
+"""The dSprites-like robot dataset (DESIGN 3): canvas transform, build, validation, split.
 
-Factors (K = 5), in row-major order as dSprites, so index <-> factors is arithmetic:
-
-    index = (((shape * n_scale + scale) * n_orient + orient) * n_pos + pos_x) * n_pos + pos_y
-
-| factor      | class k means                          | value unit   |
-|-------------|----------------------------------------|--------------|
-| shape       | ``config.data.shapes[k]``              | index        |
-| scale       | ``config.data.scales[k]``              | 1            |
-| orientation | ``k * 360 / num_orientations``         | deg          |
-| pos_x/pos_y | ``linspace(-r, r, num_positions)[k]``  | canvas units |
+Tasks are the points of the factor grid (factor_grid.py: TaskGrid, index <-> factors).
 
 Canvas transform, with dSprites' factor meaning (scale resizes about the shape's centre,
 position moves it):
@@ -28,7 +19,6 @@ and theta4 unwrapped along time) and are normalised to [-1, 1] by the joint limi
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 
@@ -38,99 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 from absl import logging
 
+from dvae_jax import factor_grid
 from dvae_jax import robot as robot_lib
-from dvae_jax import shapes
 from dvae_jax.errors import ConfigError
-
-FACTOR_NAMES = ("shape", "scale", "orientation", "pos_x", "pos_y")
-FACTOR_UNITS = ("index", "1", "deg", "canvas units", "canvas units")
-
-
-@dataclasses.dataclass(frozen=True)
-class TaskGrid:
-    """``config.data`` as a hashable value (a static jit argument). Units as in the config."""
-
-    shapes: tuple[str, ...]
-    scales: tuple[float, ...]
-    num_orientations: int
-    num_positions: int
-    position_range: float
-    num_points: int
-    shape_radius: float
-    star_inner_ratio: float
-    canvas_units_per_m: float
-    canvas_offset_m: tuple[float, float, float]
-    canvas_half_width: float
-    pen_yaw_deg: float
-
-    @classmethod
-    def from_config(cls, cfg) -> TaskGrid:
-        """Checks ``config.data`` and converts it; raises ConfigError on a bad field."""
-        if isinstance(cfg, TaskGrid):
-            return cfg
-        shapes.check_shape_names(cfg.shapes)
-        grid = cls(
-            shapes=tuple(str(s) for s in cfg.shapes),
-            scales=tuple(float(s) for s in cfg.scales),
-            num_orientations=int(cfg.num_orientations),
-            num_positions=int(cfg.num_positions),
-            position_range=float(cfg.position_range),
-            num_points=int(cfg.num_points),
-            shape_radius=float(cfg.shape_radius),
-            star_inner_ratio=float(cfg.star_inner_ratio),
-            canvas_units_per_m=float(cfg.canvas_units_per_m),
-            canvas_offset_m=tuple(float(v) for v in cfg.canvas_offset_m),
-            canvas_half_width=float(cfg.canvas_half_width),
-            pen_yaw_deg=float(cfg.pen_yaw_deg),
-        )
-        problems = []
-        if grid.num_points < 2:
-            problems.append(f"num_points = {grid.num_points} < 2")
-        for name, n in zip(FACTOR_NAMES, grid.sizes, strict=True):
-            if n < 1:
-                problems.append(f"factor {name} has {n} values (needs >= 1)")
-        if any(s <= 0.0 for s in grid.scales):
-            problems.append(f"scales must be > 0 (got {grid.scales})")
-        if grid.shape_radius <= 0.0 or grid.canvas_units_per_m <= 0.0:
-            problems.append("shape_radius and canvas_units_per_m must be > 0")
-        if not 0.0 < grid.star_inner_ratio < 1.0:
-            problems.append(f"star_inner_ratio = {grid.star_inner_ratio} not in (0, 1)")
-        if len(grid.canvas_offset_m) != 3:
-            problems.append(f"canvas_offset_m needs 3 values (x, y, z), got {cfg.canvas_offset_m}")
-        if grid.num_tasks >= 2**31:
-            problems.append(f"{grid.num_tasks} tasks do not fit int32 indices")
-        if problems:
-            raise ConfigError("Bad config.data: " + "; ".join(problems) + ".")
-        return grid
-
-    @property
-    def sizes(self) -> tuple[int, ...]:
-        n = self.num_positions
-        return (len(self.shapes), len(self.scales), self.num_orientations, n, n)
-
-    @property
-    def num_tasks(self) -> int:
-        return math.prod(self.sizes)
-
-    def value_tables(self) -> tuple[np.ndarray, ...]:
-        """Per factor, the value of each class (float64; units in FACTOR_UNITS)."""
-        if self.num_positions == 1:  # linspace would put a single position at -r
-            pos = np.zeros(1)
-        else:
-            pos = np.linspace(-self.position_range, self.position_range, self.num_positions)
-        return (
-            np.arange(len(self.shapes), dtype=np.float64),
-            np.asarray(self.scales, dtype=np.float64),
-            np.arange(self.num_orientations) * (360.0 / self.num_orientations),
-            pos,
-            pos.copy(),
-        )
-
-    def outlines(self) -> np.ndarray:
-        """[S, T, 2] float64 outlines at scale 1, canvas units (see ``shapes``)."""
-        return shapes.outlines(
-            self.shapes, self.num_points, self.shape_radius, self.star_inner_ratio
-        )
 
 
 @flax.struct.dataclass
@@ -139,49 +39,19 @@ class Dataset:
 
     Attributes:
       joints: [N, T, J] float32, normalised to [-1, 1] by the joint limits.
-      factors: [N, K] int32 factor classes; row n is ``index_to_factors(n)``.
+      factors: [N, K] int32 factor classes; row n is ``factor_grid.index_to_factors(n)``.
     """
 
     joints: jax.Array
     factors: jax.Array
 
 
-def _as_grid(data_cfg) -> TaskGrid:
-    return TaskGrid.from_config(data_cfg)
+def _as_grid(data_cfg) -> factor_grid.TaskGrid:
+    return factor_grid.TaskGrid.from_config(data_cfg)
 
 
 def _as_robot(robot) -> robot_lib.Scara:
     return robot if isinstance(robot, robot_lib.Scara) else robot_lib.Scara.from_config(robot)
-
-
-def factor_sizes(data_cfg) -> tuple[int, ...]:
-    """Number of classes per factor, in FACTOR_NAMES order, e.g. (4, 6, 40, 32, 32)."""
-    return _as_grid(data_cfg).sizes
-
-
-def _strides(sizes) -> tuple[int, ...]:
-    return tuple(math.prod(sizes[i + 1 :]) for i in range(len(sizes)))
-
-
-def index_to_factors(idx, sizes):
-    """Task index -> factor classes, row-major: [N] int -> [N, K] int32."""
-    idx = jnp.asarray(idx, jnp.int32)
-    cols = [(idx // s) % n for s, n in zip(_strides(sizes), sizes, strict=True)]
-    return jnp.stack(cols, axis=-1).astype(jnp.int32)
-
-
-def factors_to_index(factors, sizes):
-    """Factor classes -> task index, row-major: [N, K] int -> [N] int32."""
-    factors = jnp.asarray(factors, jnp.int32)
-    return jnp.sum(factors * jnp.asarray(_strides(sizes), jnp.int32), axis=-1)
-
-
-def factor_values(classes, data_cfg):
-    """Factor classes -> values: [N, K] int -> [N, K] float (shape index, scale, deg, units)."""
-    tables = _as_grid(data_cfg).value_tables()
-    classes = jnp.asarray(classes)
-    cols = [jnp.asarray(t, jnp.float32)[classes[..., i]] for i, t in enumerate(tables)]
-    return jnp.stack(cols, axis=-1)
 
 
 def canvas_transform(points, scale, orientation, pos):
@@ -217,7 +87,7 @@ def robot_to_canvas(xyz, data_cfg):
     return (xyz[..., :2] - off) * grid.canvas_units_per_m
 
 
-def _canvas_path(grid: TaskGrid, factors):
+def _canvas_path(grid: factor_grid.TaskGrid, factors):
     """One task's canvas path: [K] int32 -> [T, 2] canvas units (traced constants inside)."""
     dtype = jnp.result_type(float)
     tabs = [jnp.asarray(t, dtype) for t in grid.value_tables()]
@@ -228,7 +98,7 @@ def _canvas_path(grid: TaskGrid, factors):
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _paths(grid: TaskGrid, in_robot_frame: bool, factors):
+def _paths(grid: factor_grid.TaskGrid, in_robot_frame: bool, factors):
     p = jax.vmap(functools.partial(_canvas_path, grid))(factors)
     return canvas_to_robot(p, grid) if in_robot_frame else p
 
@@ -249,15 +119,15 @@ def joints_to_paths(joints, robot):
     return robot_lib.fk(robot_lib.denormalize(joints, robot), robot)
 
 
-def _task_joints(grid: TaskGrid, robot: robot_lib.Scara, factors):
+def _task_joints(grid: factor_grid.TaskGrid, robot: robot_lib.Scara, factors):
     """One task: [K] int32 -> (q [T, J] physical rad/m, reachable [T] bool)."""
     xyz = canvas_to_robot(_canvas_path(grid, factors), grid)
     return robot_lib.ik_path(xyz, math.radians(grid.pen_yaw_deg), robot)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _build(grid: TaskGrid, robot: robot_lib.Scara):
-    factors = index_to_factors(jnp.arange(grid.num_tasks, dtype=jnp.int32), grid.sizes)
+def _build(grid: factor_grid.TaskGrid, robot: robot_lib.Scara):
+    factors = factor_grid.index_to_factors(jnp.arange(grid.num_tasks, dtype=jnp.int32), grid.sizes)
     q, reachable = jax.vmap(functools.partial(_task_joints, grid, robot))(factors)
     ok = reachable.all(axis=-1) & robot_lib.within_limits(q, robot).all(axis=(-2, -1))
     joints = robot_lib.normalize(q, robot).astype(jnp.float32)
@@ -310,11 +180,11 @@ _CATEGORIES = ("any", "unreachable") + robot_lib.JOINT_NAMES
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def _check_chunk(grid: TaskGrid, robot: robot_lib.Scara, chunk: int, start):
+def _check_chunk(grid: factor_grid.TaskGrid, robot: robot_lib.Scara, chunk: int, start):
     """Feasibility of tasks [start, start + chunk): per-factor failure counts and extrema."""
     idx = start + jnp.arange(chunk, dtype=jnp.int32)
     valid = idx < grid.num_tasks
-    factors = index_to_factors(jnp.minimum(idx, grid.num_tasks - 1), grid.sizes)
+    factors = factor_grid.index_to_factors(jnp.minimum(idx, grid.num_tasks - 1), grid.sizes)
     p = jax.vmap(functools.partial(_canvas_path, grid))(factors)
     xyz = canvas_to_robot(p, grid)
     q, reachable = robot_lib.ik_path(xyz, math.radians(grid.pen_yaw_deg), robot)
@@ -348,17 +218,17 @@ def _fmt_joint(j: int, v: float) -> str:
     return f"{v:.4f} m" if robot_lib.JOINT_UNITS[j] == "m" else f"{math.degrees(v):.1f}°"
 
 
-def _fmt_factor_set(grid: TaskGrid, i: int, hist_row: np.ndarray) -> str:
+def _fmt_factor_set(grid: factor_grid.TaskGrid, i: int, hist_row: np.ndarray) -> str:
     hit = np.flatnonzero(hist_row)
     if len(hit) == len(hist_row):
-        return f"{FACTOR_NAMES[i]}: all {len(hit)} values"
+        return f"{factor_grid.FACTOR_NAMES[i]}: all {len(hit)} values"
     if i == 0:
         names = [grid.shapes[k] for k in hit]
     else:
         names = [f"{grid.value_tables()[i][k]:.4g}" for k in hit]
     if len(names) > 10:
         names = [*names[:10], f"... ({len(names)} values)"]
-    return f"{FACTOR_NAMES[i]} ∈ {{{', '.join(names)}}}"
+    return f"{factor_grid.FACTOR_NAMES[i]} ∈ {{{', '.join(names)}}}"
 
 
 def _infeasibility_message(grid, robot, hists, summary) -> str:

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from absl import logging
 
-from dvae_jax import data, plots
+from dvae_jax import data, factor_grid, plots
 from dvae_jax import robot as robot_lib
 from dvae_jax.errors import ConfigError
 
@@ -59,15 +59,17 @@ def joints_digest(joints: np.ndarray) -> str:
     return hashlib.sha256(memoryview(arr).cast("B")).hexdigest()
 
 
-def _metadata(grid: data.TaskGrid, robot: robot_lib.Scara, summary: dict, digest: str) -> dict:
+def _metadata(
+    grid: factor_grid.TaskGrid, robot: robot_lib.Scara, summary: dict, digest: str
+) -> dict:
     tables = grid.value_tables()
     values = {"shape": list(grid.shapes)}
-    for name, table in zip(data.FACTOR_NAMES[1:], tables[1:], strict=True):
+    for name, table in zip(factor_grid.FACTOR_NAMES[1:], tables[1:], strict=True):
         values[name] = [float(v) for v in table]
     return {
         "format": FORMAT,
-        "factor_names": list(data.FACTOR_NAMES),
-        "factor_units": list(data.FACTOR_UNITS),
+        "factor_names": list(factor_grid.FACTOR_NAMES),
+        "factor_units": list(factor_grid.FACTOR_UNITS),
         "factor_sizes": list(grid.sizes),
         "factor_values": values,
         "index_order": "row-major over factor_names (last factor fastest), as dSprites",
@@ -103,7 +105,7 @@ def _metadata(grid: data.TaskGrid, robot: robot_lib.Scara, summary: dict, digest
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def _sample_tasks(grid: data.TaskGrid, robot: robot_lib.Scara, per_shape: int, joints):
+def _sample_tasks(grid: factor_grid.TaskGrid, robot: robot_lib.Scara, per_shape: int, joints):
     """[S * per_shape] distinct random task indices per shape (key 0), their FK-drawn and
     commanded canvas paths [S * per_shape, T, 2] and factor values [S * per_shape, K]."""
     num_shapes = len(grid.shapes)
@@ -111,12 +113,12 @@ def _sample_tasks(grid: data.TaskGrid, robot: robot_lib.Scara, per_shape: int, j
     keys = jax.random.split(jax.random.key(0), num_shapes)
     pick = jax.vmap(lambda k: jax.random.choice(k, per_shape_tasks, (per_shape,), replace=False))
     idx = (pick(keys) + jnp.arange(num_shapes)[:, None] * per_shape_tasks).reshape(-1)
-    classes = data.index_to_factors(idx, grid.sizes)
+    classes = factor_grid.index_to_factors(idx, grid.sizes)
     drawn = data.robot_to_canvas(data.joints_to_paths(joints[idx], robot), grid)
-    return idx, drawn, data.canvas_paths(classes, grid), data.factor_values(classes, grid)
+    return idx, drawn, data.canvas_paths(classes, grid), factor_grid.factor_values(classes, grid)
 
 
-def samples_figure(grid: data.TaskGrid, robot: robot_lib.Scara, dataset, per_shape: int = 4):
+def samples_figure(grid: factor_grid.TaskGrid, robot: robot_lib.Scara, dataset, per_shape: int = 4):
     """Paper Fig. 3: ``per_shape`` random tasks per shape on the canvas (seeded, key 0).
 
     Solid: FK of the stored (normalised) joints; dashed: the commanded canvas path.
@@ -152,7 +154,7 @@ def export_dataset(config, workdir: str) -> str:
       Path of the npz. Raises ConfigError (from ``data.validate``) on an infeasible grid.
     """
     t0 = time.perf_counter()
-    grid = data.TaskGrid.from_config(config.data)
+    grid = factor_grid.TaskGrid.from_config(config.data)
     robot = robot_lib.Scara.from_config(config.robot)
     summary = data.validate(grid, robot)
     t_valid = time.perf_counter()
@@ -222,7 +224,7 @@ def run_dataset_mode(config, workdir: str) -> str:
     """``python -m dvae_jax.main --mode=dataset``: export the dataset into ``workdir``."""
     logging.info(
         "dataset: %d tasks on %s",
-        data.TaskGrid.from_config(config.data).num_tasks,
+        factor_grid.TaskGrid.from_config(config.data).num_tasks,
         jax.devices()[0],
     )
     return export_dataset(config, workdir)

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from absl import logging
 
-from dvae_jax import data
+from dvae_jax import data, factor_grid
 from dvae_jax import decoding as dec_lib
 from dvae_jax import report as report_lib
 from dvae_jax import robot as robot_lib
@@ -59,7 +59,7 @@ def _is_scalar(v) -> bool:
 
 
 def _sweep_fields(meta: dict) -> dict:
-    """The swept hyperparameter of a models-table row (train.model_table), by name:
+    """The swept hyperparameter of a models-table row (model_grid.model_table), by name:
     {"sweep": "gamma", "gamma": 10.0}; {"sweep": "beta"} for a beta sweep (or none)."""
     name = str(meta.get("sweep", "beta"))
     return {"sweep": name, name: float(meta[name])}
@@ -80,7 +80,7 @@ def disentanglement(encode_fn, params, joints, sizes, key, overrides) -> list[di
 
     Every model is scored with the same key, hence on the same factor samples (as
     disentanglement_lib does). The dataset is the full grid, so factor classes -> rows is
-    ``data.factors_to_index``.
+    ``factor_grid.factors_to_index``.
 
     Returns:
       one dict per model with the scalar entries of compute_all's output (among them
@@ -94,7 +94,7 @@ def disentanglement(encode_fn, params, joints, sizes, key, overrides) -> list[di
     @jax.jit
     def encode_rows(params, m, joints, classes):
         p = jax.tree.map(lambda a: a[m], params)
-        return encode_fn(p, joints[data.factors_to_index(classes, sizes)])[0]
+        return encode_fn(p, joints[factor_grid.factors_to_index(classes, sizes)])[0]
 
     out = []
     for m in range(num_models):
@@ -199,7 +199,7 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
         )
     ]
     if ev.disentanglement:
-        sizes = data.factor_sizes(config.data)
+        sizes = factor_grid.factor_sizes(config.data)
         dis = disentanglement(
             encode_fn, params, joints, sizes, jax.random.fold_in(key, 3), metric_overrides(ev)
         )

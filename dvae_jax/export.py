@@ -9,7 +9,7 @@ evaluates them where the checkpoint never was.
 
 A file holds one array per parameter leaf (flattened name ``"encoder/Dense_0/kernel"``,
 shape [S, ...] for its S models) and ``models_table``: the JSON of those models' rows of
-``train.model_table`` (``index`` is the model's place on the original axis).
+``model_grid.model_table`` (``index`` is the model's place on the original axis).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def save_params(path: str, params, table: Sequence[dict], rows: Iterable[int]) -
 
     Args:
       params: parameter pytree, every leaf [M, ...].
-      table: the M rows of ``train.model_table``, in axis order.
+      table: the M rows of ``model_grid.model_table``, in axis order.
       rows: which models to write.
     Returns:
       path.

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from absl import logging
 
-from dvae_jax import data, decoding, plots
+from dvae_jax import data, decoding, factor_grid, plots
 from dvae_jax import report as report_lib
 
 # The hyperparameters other than beta that an objective sweeps (objectives.SWEEPS).
@@ -398,9 +398,9 @@ def write_figures(config, workdir: str, report: dict, ctx) -> list[str]:
     pos9 = np.asarray([g[0] for g in groups if g])
     rows9 = ctx.iso_idx[pos9]
     labels9 = [shape_names[int(factors[r, 0])] for r in rows9]
-    sizes = data.factor_sizes(cfg_data)
+    sizes = factor_grid.factor_sizes(cfg_data)
     ref_classes = [min(int(c), n - 1) for c, n in zip(ev.traversal_factors, sizes, strict=True)]
-    ref_row = int(data.factors_to_index(np.asarray([ref_classes]), sizes)[0])
+    ref_row = int(factor_grid.factors_to_index(np.asarray([ref_classes]), sizes)[0])
     values = jnp.linspace(*(float(v) for v in ev.traversal_range), int(ev.traversal_steps))
     iso_key = jax.random.fold_in(ctx.key, 2)  # the decoding noise of evaluate_models
     arrays_fn = figure_arrays_fn(ctx, cfg_data, int(ev.num_decodings))

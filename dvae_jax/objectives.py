@@ -207,13 +207,13 @@ def hparams(config, values) -> dict:
     Args:
       config: the run config.
       values: [M] each model's value of the swept hyperparameter (:data:`SWEEPS`; beta
-        for beta_vae), as train.py's flattened (value x seed) grid.
+        for beta_vae), as model_grid.py's flattened (value x seed) grid.
 
     Returns:
       dict of float32 [M] arrays: rec_sigma and, per objective, beta (beta_vae,
       beta_tcvae); gamma, disc_learning_rate, disc_b1, disc_b2 (factor_vae); lambda_od,
       lambda_d (dip_vae_*); c_max, gamma, iteration_threshold (annealed_vae).
-      train.py adds the optimiser's (learning_rate).
+      model_grid.model_hparams adds the optimiser's (learning_rate).
     """
     if config.objective not in SWEEPS:
         raise ConfigError(f"objective = {config.objective!r} not in {OBJECTIVES}.")
@@ -243,7 +243,7 @@ def hparams(config, values) -> dict:
 
 
 def config_problems(config) -> list[str]:
-    """Every bad objective field of ``config`` (for train.validate_config), or []."""
+    """Every bad objective field of ``config`` (for config_checks.validate_config), or []."""
     if config.objective not in SWEEPS:
         return [f"objective = {config.objective!r} not in {OBJECTIVES}"]
     problems = []

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from absl import logging
 
-from dvae_jax import data, figures
+from dvae_jax import data, factor_grid, figures
 from dvae_jax import decoding as dec_lib
 from dvae_jax import report as report_lib
 from dvae_jax import robot as robot_lib
@@ -48,11 +48,11 @@ def traversal_references(config) -> tuple[np.ndarray, np.ndarray]:
     Returns:
       (dataset rows [R], their shape ids [R]), R = number of shapes.
     """
-    sizes = data.factor_sizes(config.data)
+    sizes = factor_grid.factor_sizes(config.data)
     ref = [min(int(c), n - 1) for c, n in zip(config.eval.traversal_factors, sizes, strict=True)]
     classes = np.tile(np.asarray(ref, np.int64), (sizes[0], 1))
     classes[:, 0] = np.arange(sizes[0])
-    return np.asarray(data.factors_to_index(classes, sizes)), classes[:, 0]
+    return np.asarray(factor_grid.factors_to_index(classes, sizes)), classes[:, 0]
 
 
 def traversal_values(ev) -> np.ndarray:

@@ -30,6 +30,7 @@ import jax
 import numpy as np
 from absl import logging
 
+from dvae_jax import factor_grid
 from dvae_jax import report as report_lib
 from dvae_jax import robot as robot_lib
 from dvae_jax.replay import Replayer, build_replayer, replay_tasks
@@ -158,7 +159,7 @@ def run_replay_mode(config, workdir: str) -> dict:
         trained = train.load_trained(config, workdir)
     robot = robot_lib.Scara.from_config(config.robot)
     rp = build_replayer(cfg, robot)
-    sizes = data_lib.factor_sizes(config.data)
+    sizes = factor_grid.factor_sizes(config.data)
     idx = spread_indices(sizes, cfg.num_tasks)
     logging.info("replay: building the dataset, replaying %d of %d tasks", idx.size, np.prod(sizes))
     ds = data_lib.build_dataset(config.data, robot)

@@ -1,12 +1,9 @@
 """Training: one model's pure step, the (beta x seed) grid vmapped once inside a scan chunk.
 
-Models. ``config.betas`` x ``range(config.num_seeds)`` is flattened beta-major into the
-model axis M: model m has beta = betas[m // num_seeds] and seed id m % num_seeds. Every
-leaf of the stacked TrainState and every hparams array has M in front. The only
-``jax.vmap`` over M is in :func:`train_chunk`. Objectives other than beta_vae sweep
-their own hyperparameter the same way in place of beta (objectives.SWEEPS: gammas,
-lambda_ods, c_maxes); FactorVAE's discriminator and its Adam state are TrainState
-fields, updated in the same step by their own optimiser.
+Models. The model axis M is the flattened (swept value x seed) grid of model_grid.py.
+Every leaf of the stacked TrainState and every hparams array has M in front. The only
+``jax.vmap`` over M is in :func:`train_chunk`. FactorVAE's discriminator and its Adam
+state are TrainState fields, updated in the same step by their own optimiser.
 
 Keys (typed, never stored): base = key(config.seed); model key = fold_in(base, seed id);
 init key = fold_in(model key, INIT_TAG); step key = fold_in(model key, step); the data
@@ -33,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import os
 from typing import Any
 
@@ -44,7 +40,7 @@ import numpy as np
 import optax
 from absl import logging
 
-from dvae_jax import checkpoint, data, log, models, objectives, sharding
+from dvae_jax import checkpoint, config_checks, data, log, model_grid, models, objectives, sharding
 from dvae_jax import metrics as metrics_lib
 from dvae_jax import robot as robot_lib
 from dvae_jax.errors import ConfigError
@@ -247,48 +243,6 @@ def train_chunk(states, hparams, train_x, model_keys, start, end, *, setup: Setu
     return states, metrics
 
 
-# --- the grid -------------------------------------------------------------------------
-
-
-def model_table(config) -> list[dict]:
-    """The models of the grid, value-major: m = (values[m // num_seeds], m % num_seeds).
-
-    Returns:
-      [{"index": m, "sweep": name, name: value, "beta": beta, "seed": seed id}] for m in
-      0..M-1, where name is the hyperparameter ``config.objective`` sweeps
-      (objectives.SWEEPS: "beta" for beta_vae and beta_tcvae, so then one key). ``beta``
-      is the objective's beta where it has one, else 1.0 (the KL weight of factor_vae
-      and dip_vae_*; annealed_vae has none).
-    """
-    name, values = objectives.sweep(config)
-    s = int(config.num_seeds)
-    return [
-        # For name == "beta" the second "beta" entry is the one kept.
-        {"index": i * s + j, "sweep": name, "beta": 1.0, name: float(v), "seed": j}
-        for i, v in enumerate(values)
-        for j in range(s)
-    ]
-
-
-def describe_model(m: dict) -> str:
-    """``"beta=5.0, seed=0"`` (the swept hyperparameter and the seed id) of a table row."""
-    name = m.get("sweep", "beta")
-    return f"{name}={m[name]}, seed={m['seed']}"
-
-
-def model_keys(config, table: list[dict]):
-    """[M] typed keys, fold_in(key(config.seed), seed id)."""
-    base = jax.random.key(int(config.seed))
-    return jnp.stack([jax.random.fold_in(base, m["seed"]) for m in table])
-
-
-def model_hparams(config, table: list[dict]) -> dict:
-    """Per-model hyperparameter arrays [M]: the objective's plus the learning rate."""
-    hp = objectives.hparams(config, [m[m["sweep"]] for m in table])
-    hp["learning_rate"] = jnp.full((len(table),), config.learning_rate, jnp.float32)
-    return hp
-
-
 def _state_sharding(config, num_models: int, placement=None):
     # Fresh and restored states must agree on this (committed) placement, or the chunk
     # compiles again after a resume.
@@ -318,63 +272,6 @@ def abstract_states(config, num_models: int, placement: sharding.Placement | Non
     return jax.tree.map(
         lambda s: jax.ShapeDtypeStruct((num_models, *s.shape), s.dtype, sharding=where), one
     )
-
-
-# --- config checks --------------------------------------------------------------------
-
-
-_AT_LEAST_ONE = (
-    "num_seeds batch_size num_epochs steps_per_chunk keep log_every_chunks "
-    "checkpoint_every_chunks mig_num_samples"
-).split()
-
-
-def validate_config(config) -> tuple[np.ndarray, np.ndarray]:
-    """Raises ConfigError listing every bad field; nothing is built or compiled.
-
-    Returns:
-      (train_idx, test_idx) of data.split_indices, as checked against the batch size.
-    """
-    problems = []
-
-    def need(ok, msg):
-        if not ok:
-            problems.append(msg)
-
-    # The objective, its swept values (betas, gammas, ...) and its fixed hyperparameters.
-    problems.extend(objectives.config_problems(config))
-    for name in _AT_LEAST_ONE:
-        need(int(config[name]) >= 1, f"{name} = {config[name]} must be >= 1")
-    need(int(config.mig_every_epochs) >= 0, "mig_every_epochs must be >= 0 (0 = never)")
-    need(
-        config.sharding in sharding.MODES,
-        f"sharding = {config.sharding!r} not in {sharding.MODES}",
-    )
-    for name in ("rec_sigma", "learning_rate"):
-        v = float(config[name])
-        need(math.isfinite(v) and v > 0.0, f"{name} = {v} must be finite, > 0")
-    for name in ("latent_dim", "hidden_dim"):
-        need(int(config.model[name]) >= 1, f"model.{name} = {config.model[name]} must be >= 1")
-    try:
-        models.from_config(config)
-    except ConfigError as e:
-        problems.append(str(e))
-    try:
-        grid = data.TaskGrid.from_config(config.data)
-        train_idx, test_idx = data.split_indices(
-            grid.num_tasks, config.data.test_fraction, config.data.split_seed
-        )
-        need(
-            len(train_idx) >= int(config.batch_size),
-            f"batch_size = {config.batch_size} "
-            f"exceeds the {len(train_idx)} tasks of the train split",
-        )
-    except ValueError as e:
-        problems.append(str(e))
-        train_idx = test_idx = None
-    if problems:
-        raise ConfigError("Bad config: " + "; ".join(problems) + ".")
-    return train_idx, test_idx
 
 
 # --- the loop -------------------------------------------------------------------------
@@ -420,7 +317,9 @@ def _check_finite(loss, start: int, table: list[dict], spe: int) -> None:
     if not bad.any():
         return
     k = int(np.flatnonzero(bad.any(axis=1))[0])
-    names = "; ".join(f"model {m} ({describe_model(table[m])})" for m in np.flatnonzero(bad[k]))
+    names = "; ".join(
+        f"model {m} ({model_grid.describe_model(table[m])})" for m in np.flatnonzero(bad[k])
+    )
     step = start + k
     raise FloatingPointError(
         f"Non-finite loss at step {step} (epoch {step // spe}) for {names}. Training "
@@ -435,7 +334,7 @@ def train(config, workdir: str):
       (states with M in front, models table).
     """
     sharding.initialize_distributed(config)  # before anything touches a device
-    train_idx, _ = validate_config(config)
+    train_idx, _ = config_checks.validate_config(config)
     os.makedirs(workdir, exist_ok=True)
     primary = jax.process_index() == 0  # the one process of a multi-host run that logs
     if primary:
@@ -443,7 +342,7 @@ def train(config, workdir: str):
     robot = robot_lib.Scara.from_config(config.robot)
     dataset = data.build_dataset(config.data, robot)
     train_x = dataset.joints[jnp.asarray(train_idx)]
-    table = model_table(config)
+    table = model_grid.model_table(config)
     num_models, bsz = len(table), int(config.batch_size)
     spe = len(train_idx) // bsz
     model, k = models.from_config(config), int(config.steps_per_chunk)
@@ -457,7 +356,7 @@ def train(config, workdir: str):
         batch_sharding=placement.batch,
         disc=models.discriminator_from_config(config),
     )
-    hp, keys = model_hparams(config, table), model_keys(config, table)
+    hp, keys = model_grid.model_hparams(config, table), model_grid.model_keys(config, table)
 
     mngr = checkpoint.manager(workdir, int(config.keep))
     meta = checkpoint.fingerprint(config, table)
@@ -470,7 +369,7 @@ def train(config, workdir: str):
     train_x = sharding.put(train_x, placement.replicated)
     logging.info("placement: %s", placement.describe())
     num_steps = int(config.num_epochs) * spe
-    grid = "; ".join(describe_model(m) for m in table)
+    grid = "; ".join(model_grid.describe_model(m) for m in table)
     logging.info(
         "%d models (%s), %d train tasks, %d steps/epoch", num_models, grid, len(train_idx), spe
     )
@@ -532,7 +431,7 @@ def load_trained(config, workdir: str):
     Returns:
       (model: models.VAE, params with M in front, models table [{"index", "beta", "seed"}]).
     """
-    table = model_table(config)
+    table = model_grid.model_table(config)
     mngr = checkpoint.manager(workdir, int(config.keep))
     try:
         # One device whatever the run was sharded over: the evaluation goes model by model.

@@ -31,11 +31,13 @@ sys.path.insert(0, str(ROOT))
 
 import jax  # noqa: E402
 
-from dvae_jax import data  # noqa: E402
+from dvae_jax import data, factor_grid  # noqa: E402
 from dvae_jax import robot as robot_lib  # noqa: E402
 
 
-def numpy_build(grid: data.TaskGrid, robot: robot_lib.Scara) -> tuple[np.ndarray, np.ndarray]:
+def numpy_build(
+    grid: factor_grid.TaskGrid, robot: robot_lib.Scara
+) -> tuple[np.ndarray, np.ndarray]:
     """The dataset pipeline in vectorised NumPy: -> (joints [N, T, J] float32, factors)."""
     f32 = np.float32
     n = grid.num_tasks
@@ -105,7 +107,7 @@ def main(argv=None) -> dict:
     config.data.num_orientations = args.num_orientations
     config.data.num_positions = args.num_positions
     config.data.num_points = args.num_points
-    grid = data.TaskGrid.from_config(config.data)
+    grid = factor_grid.TaskGrid.from_config(config.data)
     robot = robot_lib.Scara.from_config(config.robot)
 
     def run_jax():

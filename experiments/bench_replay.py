@@ -32,7 +32,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from configs import default  # noqa: E402
 from dvae_jax import data as data_lib  # noqa: E402
-from dvae_jax import replay, replay_report  # noqa: E402
+from dvae_jax import factor_grid, replay, replay_report  # noqa: E402
 from dvae_jax import robot as robot_lib  # noqa: E402
 
 _BATCH_SIZES = flags.DEFINE_list("batch_sizes", ["1024", "8192", "65536"], "MJX batch sizes.")
@@ -70,7 +70,7 @@ def main(argv):
     config.replay.substeps = _SUBSTEPS.value
     robot = robot_lib.Scara.from_config(config.robot)
     rp = replay.build_replayer(config.replay, robot)
-    sizes = data_lib.factor_sizes(config.data)
+    sizes = factor_grid.factor_sizes(config.data)
     batch_sizes = [int(b) for b in _BATCH_SIZES.value]
     start = time.perf_counter()
     ds = data_lib.build_dataset(config.data, robot)

@@ -34,7 +34,7 @@ from absl import app, flags
 
 sys.path.insert(0, ".")  # run from the repository root: configs/ is not a package
 from configs import default  # noqa: E402
-from dvae_jax import models, train  # noqa: E402
+from dvae_jax import model_grid, models, train  # noqa: E402
 
 _MODELS = flags.DEFINE_list("models", ["1", "4", "16", "64"], "Model counts M.")
 _STEPS = flags.DEFINE_integer("steps", 500, "K, steps per scan chunk.")
@@ -88,10 +88,10 @@ def _xla_flops_per_sample(config) -> float:
 def bench_ours(config, num_models, train_x, steps, chunks) -> float:
     """Samples/s of train_chunk over all models."""
     config.betas, config.num_seeds = (1.0,), num_models
-    table = train.model_table(config)
-    keys = train.model_keys(config, table)
+    table = model_grid.model_table(config)
+    keys = model_grid.model_keys(config, table)
     states = train.init_states(config, keys)
-    hp = train.model_hparams(config, table)
+    hp = model_grid.model_hparams(config, table)
     spe = train_x.shape[0] // config.batch_size
     setup = train.Setup(
         models.from_config(config), "beta_vae", config.batch_size, spe, min(steps, spe)

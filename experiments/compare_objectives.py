@@ -38,7 +38,7 @@ from absl import app, flags, logging
 sys.path.insert(0, ".")  # run from the repository root: configs/ is not a package
 from configs import default, quick, tiny  # noqa: E402
 from configs import objectives as objective_configs  # noqa: E402
-from dvae_jax import evaluate, models, objectives, plots, train  # noqa: E402
+from dvae_jax import config_checks, evaluate, models, objectives, plots, train  # noqa: E402
 from dvae_jax import export as export_lib  # noqa: E402
 from dvae_jax import report as report_lib  # noqa: E402
 
@@ -109,7 +109,7 @@ def objective_config(name: str):
     config.eval.figures = _FIGURES.value
     if "iso_executed" in config.eval:  # MJX execution of decodings: not compared here
         config.eval.iso_executed = False
-    train_idx, _ = train.validate_config(config)
+    train_idx, _ = config_checks.validate_config(config)
     if name == "annealed_vae" and _ANNEAL.value > 0:
         steps = int(config.num_epochs) * (len(train_idx) // int(config.batch_size))
         config.iteration_threshold = max(1, round(_ANNEAL.value * steps))

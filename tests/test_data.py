@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dvae_jax import data, dataset_io, shapes
+from dvae_jax import data, dataset_io, factor_grid, shapes
 from dvae_jax import robot as R
 
 R0, RHO = 25.0, 0.382
@@ -48,7 +48,7 @@ def _perimeter_closed_form(name):
 
 # --- factor grid ------------------------------------------------------------------------
 def test_factor_sizes_and_hand_computed_indices():
-    sizes = data.factor_sizes(_config().data)
+    sizes = factor_grid.factor_sizes(_config().data)
     assert sizes == (4, 6, 40, 32, 32) and math.prod(sizes) == 983_040
     cases = {
         0: (0, 0, 0, 0, 0),
@@ -61,23 +61,23 @@ def test_factor_sizes_and_hand_computed_indices():
         983_039: (3, 5, 39, 31, 31),
     }
     idx = np.array(list(cases))
-    f = data.index_to_factors(idx, sizes)
+    f = factor_grid.index_to_factors(idx, sizes)
     assert f.dtype == jnp.int32
     np.testing.assert_array_equal(f, np.array(list(cases.values())))
-    np.testing.assert_array_equal(data.factors_to_index(f, sizes), idx)
+    np.testing.assert_array_equal(factor_grid.factors_to_index(f, sizes), idx)
 
 
 def test_index_round_trip_is_row_major_on_full_grid():
-    sizes = data.factor_sizes(_config().data)
+    sizes = factor_grid.factor_sizes(_config().data)
     idx = np.arange(math.prod(sizes))
-    f = np.asarray(data.index_to_factors(idx, sizes))
+    f = np.asarray(factor_grid.index_to_factors(idx, sizes))
     np.testing.assert_array_equal(f, np.stack(np.unravel_index(idx, sizes, order="C"), -1))
-    np.testing.assert_array_equal(data.factors_to_index(f, sizes), idx)
+    np.testing.assert_array_equal(factor_grid.factors_to_index(f, sizes), idx)
 
 
 def test_factor_values():
     cfg = _config().data
-    v = np.asarray(data.factor_values(np.array([[1, 2, 10, 0, 31], [3, 5, 39, 16, 1]]), cfg))
+    v = np.asarray(factor_grid.factor_values(np.array([[1, 2, 10, 0, 31], [3, 5, 39, 16, 1]]), cfg))
     step = 140.0 / 31
     np.testing.assert_allclose(v[0], [1.0, 0.7, 90.0, -70.0, 70.0], atol=1e-5)
     np.testing.assert_allclose(v[1], [3.0, 1.0, 351.0, -70 + 16 * step, -70 + step], atol=1e-5)
@@ -141,7 +141,7 @@ def test_outline_arc_lengths(name):
 def test_canvas_transform_hand_computed():
     cfg = _config().data
     # (25, 0) rotated 90 deg ccw -> (0, 25), halved -> (0, 12.5), moved by (10, -20).
-    grid = data.TaskGrid.from_config(cfg)
+    grid = factor_grid.TaskGrid.from_config(cfg)
 
     @jax.jit
     def transform(points, scale, angle, pos):
@@ -165,11 +165,11 @@ def test_build_small_grid_matches_commanded_paths():
     cfg = _config(**SMALL)
     robot = R.Scara.from_config(cfg.robot)
     ds = data.build_dataset(cfg.data, robot)
-    n = math.prod(data.factor_sizes(cfg.data))
+    n = math.prod(factor_grid.factor_sizes(cfg.data))
     assert ds.joints.shape == (n, 16, 4) and ds.joints.dtype == jnp.float32
     assert ds.factors.shape == (n, 5) and ds.factors.dtype == jnp.int32
     np.testing.assert_array_equal(
-        ds.factors, data.index_to_factors(np.arange(n), data.factor_sizes(cfg.data))
+        ds.factors, factor_grid.index_to_factors(np.arange(n), factor_grid.factor_sizes(cfg.data))
     )
     assert float(jnp.abs(ds.joints).max()) <= 1.0
     np.testing.assert_allclose(ds.joints[..., 2], 0.0, atol=1e-6)  # d3 = 0.10 m, mid-range
@@ -211,7 +211,7 @@ def test_full_grid_validation_matches_design():
 
 def _numpy_pen_paths(cfg):
     """Second implementation of the commanded paths in float64 NumPy: [N, T, 2] m."""
-    grid = data.TaskGrid.from_config(cfg.data)
+    grid = factor_grid.TaskGrid.from_config(cfg.data)
     tabs = grid.value_tables()
     f = np.stack(np.unravel_index(np.arange(grid.num_tasks), grid.sizes), -1)
     out = grid.outlines()[f[:, 0]]
@@ -264,7 +264,7 @@ def test_limit_violation_names_joint_and_values():
 )
 def test_config_sanity_errors(override, needle):
     with pytest.raises(ValueError) as err:
-        data.TaskGrid.from_config(_config(**override).data)
+        factor_grid.TaskGrid.from_config(_config(**override).data)
     assert needle in str(err.value)
 
 
@@ -296,13 +296,15 @@ def test_export_round_trip(tmp_path):
     assert arrays["joint_limits"].shape == (4, 2)
     np.testing.assert_allclose(arrays["joint_limits"][1], np.radians([-150.0, 150.0]))
     meta = json.loads(str(arrays["metadata"]))
-    assert meta["factor_names"] == list(data.FACTOR_NAMES) and meta["num_points"] == 8
+    assert meta["factor_names"] == list(factor_grid.FACTOR_NAMES) and meta["num_points"] == 8
     assert meta["factor_values"]["scale"] == [0.5, 1.0]
     assert meta["joints_sha256"] == hashlib.sha256(arrays["joints"].tobytes()).hexdigest()
     ds = data.build_dataset(cfg.data, R.Scara.from_config(cfg.robot))
     np.testing.assert_array_equal(arrays["joints"], ds.joints)
     np.testing.assert_array_equal(arrays["latents_classes"], ds.factors)
-    np.testing.assert_allclose(arrays["latents_values"], data.factor_values(ds.factors, cfg.data))
+    np.testing.assert_allclose(
+        arrays["latents_values"], factor_grid.factor_values(ds.factors, cfg.data)
+    )
     loaded, info = dataset_io.load_dataset(path)
     np.testing.assert_array_equal(loaded.joints, arrays["joints"])
     assert info["metadata"] == meta

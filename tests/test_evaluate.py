@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from configs import default
-from dvae_jax import data, decoding, evaluate, figures, report
+from dvae_jax import data, decoding, evaluate, factor_grid, figures, report
 from dvae_jax import robot as robot_lib
 from dvae_jax.errors import ConfigError
 from dvae_jax.metrics import iso9283
@@ -166,7 +166,7 @@ def test_report_has_every_field(setup, tmp_path, monkeypatch):
     config, robot, dataset, test_idx = setup
     import dvae_jax.metrics as metrics_pkg
 
-    sizes = data.factor_sizes(config.data)
+    sizes = factor_grid.factor_sizes(config.data)
     monkeypatch.setattr(
         metrics_pkg, "compute_all", _fake_compute_all(dataset, sizes), raising=False
     )

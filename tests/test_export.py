@@ -5,15 +5,15 @@ import numpy as np
 import pytest
 
 from configs import tiny
-from dvae_jax import export, train
+from dvae_jax import export, model_grid, train
 
 
 @pytest.fixture(scope="module")
 def grid():
     config = tiny.get_config()
     config.num_seeds = 2  # models 0 and 1 (beta 1, seeds 0 and 1) start apart
-    table = train.model_table(config)
-    states = train.init_states(config, train.model_keys(config, table))
+    table = model_grid.model_table(config)
+    states = train.init_states(config, model_grid.model_keys(config, table))
     return config, states.params, table
 
 

@@ -18,7 +18,7 @@ import pytest
 
 from configs import objectives as objective_configs
 from configs import tiny
-from dvae_jax import checkpoint, log, models, objectives, train
+from dvae_jax import checkpoint, config_checks, log, model_grid, models, objectives, train
 from dvae_jax.errors import ConfigError
 
 RNG = np.random.default_rng(0)
@@ -159,22 +159,22 @@ def test_shuffle_permutes_each_column_independently():
 def test_model_table_and_hparams_carry_the_swept_value():
     config = objective_configs.get_config("factor_vae")
     config.gammas, config.num_seeds = (10.0, 30.0), 2
-    table = train.model_table(config)
+    table = model_grid.model_table(config)
     assert [(m["sweep"], m["gamma"], m["beta"], m["seed"]) for m in table] == [
         ("gamma", 10.0, 1.0, 0),
         ("gamma", 10.0, 1.0, 1),
         ("gamma", 30.0, 1.0, 0),
         ("gamma", 30.0, 1.0, 1),
     ]
-    hp = train.model_hparams(config, table)
+    hp = model_grid.model_hparams(config, table)
     np.testing.assert_array_equal(hp["gamma"], [10.0, 10.0, 30.0, 30.0])
     np.testing.assert_allclose(hp["disc_learning_rate"], 1e-4)
     np.testing.assert_allclose(hp["disc_b1"], 0.5)
     config = objective_configs.get_config("annealed_vae")
-    hp = train.model_hparams(config, train.model_table(config))
+    hp = model_grid.model_hparams(config, model_grid.model_table(config))
     np.testing.assert_array_equal(hp["c_max"], [5.0, 10.0, 25.0, 50.0, 75.0, 100.0])
     np.testing.assert_array_equal(hp["iteration_threshold"], np.full(6, 1e5))
-    beta = train.model_table(objective_configs.get_config("beta_tcvae"))
+    beta = model_grid.model_table(objective_configs.get_config("beta_tcvae"))
     assert [m["beta"] for m in beta] == [1.0, 2.0, 4.0, 6.0, 8.0, 10.0]
 
 
@@ -182,8 +182,8 @@ def test_model_table_and_hparams_carry_the_swept_value():
 def test_each_objective_config_validates(name):
     config = objective_configs.get_config(name)
     assert config.objective == name
-    train.validate_config(config)
-    assert len(train.model_table(config)) == 6
+    config_checks.validate_config(config)
+    assert len(model_grid.model_table(config)) == 6
 
 
 @pytest.mark.parametrize(
@@ -261,7 +261,7 @@ def factor_run(tmp_path_factory):
     config = _tiny("factor_vae", (0.0, 50.0))
     config.batch_size, config.num_epochs = 24, 1
     first, table = train.train(config, workdir)
-    keys = train.model_keys(config, table)
+    keys = model_grid.model_keys(config, table)
     init = train.init_states(config, keys)  # what the first run started from
     config.num_epochs = 9
     last, _ = train.train(config, workdir)
@@ -312,7 +312,7 @@ def first_step(factor_run):
     from dvae_jax import robot as robot_lib
 
     config = factor_run["config"]
-    train_idx, _ = train.validate_config(config)
+    train_idx, _ = config_checks.validate_config(config)
     dataset = data.build_dataset(config.data, robot_lib.Scara.from_config(config.robot))
     train_x = dataset.joints[jnp.asarray(train_idx)]
     keys = factor_run["keys"]

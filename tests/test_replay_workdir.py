@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from configs import tiny
-from dvae_jax import data, evaluate, replay, replay_models, replay_report
+from dvae_jax import data, evaluate, factor_grid, replay, replay_models, replay_report
 from dvae_jax import robot as robot_lib
 
 T, J = 64, 4
@@ -54,7 +54,7 @@ def trained(tmp_path_factory):
 
 
 def _test_rows(config):
-    sizes = data.factor_sizes(config.data)
+    sizes = factor_grid.factor_sizes(config.data)
     return data.split_indices(math.prod(sizes), config.data.test_fraction, 0)[1], sizes
 
 
