@@ -5,12 +5,16 @@ Adam state) of 9 models is ~100 MB, so the GPU run exports the parameters alone,
 ``params_beta<b>.npz`` per beta (~11 MB for 3 seeds), and the evaluation rebuilds the
 models from them.
 
-    # on the GPU machine, after training configs/sweep.py into runs/table3:
+    # on the GPU machine, all of it in one call (training, periodic export to $OUT):
+    OUT=$OUT bash experiments/table3_device.sh
+    # or by hand, after training configs/sweep.py into runs/table3:
     python experiments/table3.py --stage=export --config=configs/sweep.py \
         --config.num_seeds=3 --workdir=runs/table3 --out=$OUT
-    # here: report.{json,md} and figures from the fetched files
+    # here: report.{json,md} and figures from the fetched files, with the training's
+    # own --config flags (betas, num_seeds, dtype: table3_device.sh's card.txt has them)
     python experiments/table3.py --stage=evaluate --config=configs/sweep.py \
-        --config.num_seeds=3 --workdir=experiments/results/table3 --params_dir=DIR
+        --config.num_seeds=3 --config.dtype=bfloat16 \
+        --workdir=experiments/results/table3 --params_dir=DIR
 """
 
 import glob

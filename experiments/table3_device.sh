@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Table 3's GPU half in one device call: train the sweep, export its parameters to $OUT.
+#
+#   OUT=/tmp/out bash experiments/table3_device.sh          # the paper's grid, 3 seeds
+#   BETAS='(1.,5.)' EPOCHS=70 TRAIN_S=330 bash experiments/table3_device.sh
+#
+# Trains CONFIG (configs/sweep.py) with BETAS x SEEDS models for EPOCHS epochs in
+# DTYPE into runs/table3 (resuming what is there), at most TRAIN_S seconds (training and
+# the GPU-side evaluation without the disentanglement metrics). From EXPORT_AFTER s on,
+# a background loop exports the latest checkpoint's parameters to $OUT every minute
+# (experiments/table3.py --stage=export, on the CPU), so a call cut short still returns
+# the models of its last checkpoint; a final export follows the run. $OUT then holds
+# params_beta<b>.npz, metrics.jsonl, config.json, report_gpu.json (if the evaluation
+# finished), train.log and card.txt (card, versions, times, exit codes): 8 files at most,
+# as the device tool returns. Evaluate them anywhere with
+#   python experiments/table3.py --stage=evaluate <the same flags> --params_dir=DIR ...
+set -u
+: "${OUT:?set OUT to the folder that comes back}"
+CONFIG=${CONFIG:-configs/sweep.py}
+BETAS=${BETAS:-(1.,5.,10.)}
+SEEDS=${SEEDS:-3}
+EPOCHS=${EPOCHS:-100}
+DTYPE=${DTYPE:-bfloat16}
+TRAIN_S=${TRAIN_S:-540}
+EXPORT_AFTER=${EXPORT_AFTER:-150}
+WORKDIR=${WORKDIR:-runs/table3}
+export PYTHONUNBUFFERED=1
+
+flags=(--config="$CONFIG" --config.betas="$BETAS" --config.num_seeds="$SEEDS"
+  --config.num_epochs="$EPOCHS" --config.dtype="$DTYPE")
+card=$OUT/card.txt
+{
+  nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader || true
+  python3 -c "import sys, jax, flax, optax, orbax.checkpoint as o, mujoco, numpy, chex
+print('python', sys.version.split()[0], 'jax', jax.__version__, 'flax', flax.__version__,
+      'optax', optax.__version__, 'orbax', o.__version__, 'mujoco', mujoco.__version__,
+      'numpy', numpy.__version__, 'chex', chex.__version__)"
+  echo "flags: ${flags[*]}"
+  echo "start: $(date -u)"
+} >"$card" 2>&1
+
+rm -f "$WORKDIR/report.json"  # only this run's evaluation comes back
+tmp=$(mktemp -d)
+export_params() { # one writer at a time: the loop below, then the final call
+  JAX_PLATFORMS=cpu python3 experiments/table3.py --stage=export "${flags[@]}" \
+    --workdir="$WORKDIR" --out="$tmp/exp" >>"$tmp/export.log" 2>&1 && cp "$tmp"/exp/* "$OUT"/
+}
+(
+  sleep "$EXPORT_AFTER"
+  while [ ! -e "$tmp/done" ]; do
+    export_params
+    for _ in $(seq 12); do [ -e "$tmp/done" ] && break; sleep 5; done
+  done
+) &
+loop=$!
+
+timeout "$TRAIN_S" python3 -m dvae_jax.main "${flags[@]}" --workdir="$WORKDIR" \
+  --config.eval.disentanglement=False --config.eval.figures=False >"$OUT/train.log" 2>&1
+echo "train exit: $? (124 = stopped at TRAIN_S)  $(date -u)" >>"$card"
+touch "$tmp/done"
+wait "$loop"
+export_params
+echo "export exit: $?  $(date -u)" >>"$card"
+cp "$WORKDIR/report.json" "$OUT/report_gpu.json" 2>/dev/null
+tail -n 3 "$tmp/export.log" >>"$card"
+grep "samples/s" "$OUT/train.log" | tail -n 1 >>"$card"
+cat "$card"
