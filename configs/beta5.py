@@ -2,7 +2,9 @@
 
     python -m dvae_jax.main --config=configs/beta5.py --workdir=runs/beta5
 
-Expected runtime on one H100: to be measured (training and evaluation).
+Expected runtime on one H100: not yet measured end to end. From the benchmark's step
+rate (3,472 steps/s for one float32 model, experiments/results/train_gpu.md) training
+should take about 3.3 min (691,200 steps) plus compilation; the evaluation is unmeasured.
 Several seeds at once: add --config.num_seeds=5.
 """
 

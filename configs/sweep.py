@@ -3,8 +3,11 @@
     python -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep
 
 Batch 128 per model, 100 epochs of the full grid. Models with the same seed id share
-their initial parameters and data order across beta. Expected runtime on one H100: to
-be measured (target: training < 10 min, >= 2.5e6 samples/s in total, DESIGN 8).
+their initial parameters and data order across beta. Expected runtime on one H100: not
+yet measured end to end (target: training < 10 min, >= 2.5e6 samples/s in total,
+DESIGN 8). Interpolating the benchmark's step times (experiments/results/train_gpu.md)
+to M = 15 gives about 12.6 min of training in float32 and 9.4 min with
+--config.dtype=bfloat16, plus compilation; the evaluation is unmeasured.
 Other grids: --config.betas='(1.,2.,4.,8.,16.)' --config.num_seeds=3.
 """
 
