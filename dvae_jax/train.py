@@ -33,41 +33,29 @@ import functools
 import os
 from typing import Any
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 from absl import logging
 
-from dvae_jax import checkpoint, config_checks, data, log, model_grid, models, objectives, sharding
+from dvae_jax import (
+    checkpoint,
+    config_checks,
+    data,
+    log,
+    model_grid,
+    models,
+    objectives,
+    sharding,
+    train_state,
+)
 from dvae_jax import metrics as metrics_lib
 from dvae_jax import robot as robot_lib
 from dvae_jax.errors import ConfigError
 
-INIT_TAG = 0xFFFF_FFFF  # fold_in tags far above any step count
-SHUFFLE_TAG = 0xFFFF_FFFE
+SHUFFLE_TAG = 0xFFFF_FFFE  # fold_in tags far above any step count, as train_state's
 MIG_TAG = 0xFFFF_FFFD  # folded into the base key: the fixed MIG subset of the grid
-DISC_TAG = 0xFFFF_FFFC  # FactorVAE: discriminator init (init key), code shuffle (step key)
-
-
-@flax.struct.dataclass
-class TrainState:
-    """One model's state (M in front of every leaf once stacked). No PRNG key inside.
-
-    Attributes:
-      step: int32 [] optimiser updates done (strong type: a weak one recompiles on resume).
-      params: the VAE's parameters, float32.
-      opt_state: optax.inject_hyperparams(adam) state.
-      disc_params, disc_opt_state: FactorVAE's discriminator and its own Adam state
-        (optax.adam; its hyperparameters come from hparams); None for other objectives.
-    """
-
-    step: jax.Array
-    params: Any
-    opt_state: Any
-    disc_params: Any = None
-    disc_opt_state: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,39 +73,9 @@ class Setup:
     disc: models.Discriminator | None = None  # FactorVAE's discriminator, else None
 
 
-def optimizer(learning_rate) -> optax.GradientTransformation:
-    return optax.inject_hyperparams(optax.adam)(learning_rate=learning_rate)
-
-
-def disc_optimizer(hp: dict) -> optax.GradientTransformation:
-    """FactorVAE's discriminator Adam from this model's hparams (its state does not
-    depend on them, so they are per-model arrays, not part of the checkpoint)."""
-    return optax.adam(hp["disc_learning_rate"], b1=hp["disc_b1"], b2=hp["disc_b2"], eps=1e-8)
-
-
-@functools.partial(jax.jit, static_argnums=0, static_argnames="disc")
-def _init_state(model: models.VAE, learning_rate, key, disc=None) -> TrainState:
-    x = jnp.zeros((1, model.num_points, model.num_joints), jnp.float32)
-    params = model.init(key, x, key)["params"]
-    opt_state = optimizer(learning_rate).init(params)
-    state = TrainState(step=jnp.zeros((), jnp.int32), params=params, opt_state=opt_state)
-    if disc is None:
-        return state
-    z = jnp.zeros((1, model.latent_dim), jnp.float32)
-    disc_params = disc.init(jax.random.fold_in(key, DISC_TAG), z)["params"]
-    disc_opt_state = optax.adam(1.0).init(disc_params)  # no hyperparameter in the state
-    return state.replace(disc_params=disc_params, disc_opt_state=disc_opt_state)
-
-
-def create_train_state(config, key) -> TrainState:
-    """One model's initial state from ``config.model`` (and ``config.discriminator`` for
-    factor_vae) and an init key."""
-    disc = models.discriminator_from_config(config)
-    model, lr = models.from_config(config), jnp.float32(config.learning_rate)
-    return _init_state(model, lr, key, disc=disc)
-
-
-def train_step(state: TrainState, hparams: dict, batch, key, *, model, objective: str, disc=None):
+def train_step(
+    state: train_state.TrainState, hparams: dict, batch, key, *, model, objective: str, disc=None
+):
     """One model, one Adam step (and, for factor_vae, one discriminator step). Pure.
 
     Args:
@@ -145,18 +103,20 @@ def train_step(state: TrainState, hparams: dict, batch, key, *, model, objective
     (value, (aux, z)), grads = jax.value_and_grad(loss, has_aux=True)(state.params)
     hyper = {**state.opt_state.hyperparams, "learning_rate": hparams["learning_rate"]}
     opt_state = state.opt_state._replace(hyperparams=hyper)
-    updates, opt_state = optimizer(hparams["learning_rate"]).update(grads, opt_state, state.params)
+    updates, opt_state = train_state.optimizer(hparams["learning_rate"]).update(
+        grads, opt_state, state.params
+    )
     params = optax.apply_updates(state.params, updates)
     new = state.replace(step=state.step + 1, params=params, opt_state=opt_state)
     metrics = {"loss": value, **aux}
     if disc is not None:
         new, metrics["disc_loss"] = discriminator_step(
-            new, hparams, z, jax.random.fold_in(key, DISC_TAG), disc=disc
+            new, hparams, z, jax.random.fold_in(key, train_state.DISC_TAG), disc=disc
         )
     return new, metrics
 
 
-def discriminator_step(state: TrainState, hparams: dict, z, key, *, disc):
+def discriminator_step(state: train_state.TrainState, hparams: dict, z, key, *, disc):
     """FactorVAE's discriminator update on the codes of this step's VAE forward pass.
 
     Both updates of a step start from the same discriminator parameters, as the two
@@ -180,7 +140,7 @@ def discriminator_step(state: TrainState, hparams: dict, z, key, *, disc):
         return objectives.discriminator_loss(logits[: z.shape[0]], logits[z.shape[0] :])
 
     value, grads = jax.value_and_grad(loss)(state.disc_params)
-    tx = disc_optimizer(hparams)
+    tx = train_state.disc_optimizer(hparams)
     updates, disc_opt_state = tx.update(grads, state.disc_opt_state, state.disc_params)
     disc_params = optax.apply_updates(state.disc_params, updates)
     return state.replace(disc_params=disc_params, disc_opt_state=disc_opt_state), value
@@ -241,37 +201,6 @@ def train_chunk(states, hparams, train_x, model_keys, start, end, *, setup: Setu
     steps = jnp.arange(setup.steps_per_chunk, dtype=jnp.int32)
     (states, _), metrics = jax.lax.scan(body, (states, orders), steps)
     return states, metrics
-
-
-def _state_sharding(config, num_models: int, placement=None):
-    # Fresh and restored states must agree on this (committed) placement, or the chunk
-    # compiles again after a resume.
-    placement = sharding.plan(config, num_models) if placement is None else placement
-    return placement.models
-
-
-def init_states(config, keys, placement: sharding.Placement | None = None) -> TrainState:
-    """Stacked initial states, one jitted init per model (so M cannot change a model).
-
-    Args:
-      keys: [M] model keys, not yet placed. placement: default ``sharding.plan(config, M)``.
-    """
-    model, lr = models.from_config(config), jnp.float32(config.learning_rate)
-    disc = models.discriminator_from_config(config)  # FactorVAE's, else None
-    one = [_init_state(model, lr, jax.random.fold_in(k, INIT_TAG), disc=disc) for k in keys]
-    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *one)
-    return sharding.put(stacked, _state_sharding(config, len(one), placement))
-
-
-def abstract_states(config, num_models: int, placement: sharding.Placement | None = None):
-    """ShapeDtypeStructs of the stacked states, placed as :func:`init_states` places them."""
-    model, lr = models.from_config(config), jnp.float32(config.learning_rate)
-    disc = models.discriminator_from_config(config)  # FactorVAE's, else None
-    one = jax.eval_shape(functools.partial(_init_state, model, disc=disc), lr, jax.random.key(0))
-    where = _state_sharding(config, num_models, placement)
-    return jax.tree.map(
-        lambda s: jax.ShapeDtypeStruct((num_models, *s.shape), s.dtype, sharding=where), one
-    )
 
 
 # --- the loop -------------------------------------------------------------------------
@@ -360,10 +289,10 @@ def train(config, workdir: str):
 
     mngr = checkpoint.manager(workdir, int(config.keep))
     meta = checkpoint.fingerprint(config, table)
-    abstract = abstract_states(config, num_models, placement)
+    abstract = train_state.abstract_states(config, num_models, placement)
     states, step = checkpoint.restore(mngr, abstract, meta)
     if states is None:
-        states = init_states(config, keys, placement)
+        states = train_state.init_states(config, keys, placement)
     # Committed inputs carry the placement into the chunk; GSPMD propagates it inside.
     hp, keys = sharding.put((hp, keys), placement.models)
     train_x = sharding.put(train_x, placement.replicated)
@@ -435,7 +364,7 @@ def load_trained(config, workdir: str):
     mngr = checkpoint.manager(workdir, int(config.keep))
     try:
         # One device whatever the run was sharded over: the evaluation goes model by model.
-        abstract = abstract_states(config, len(table), sharding.single_device())
+        abstract = train_state.abstract_states(config, len(table), sharding.single_device())
         states, _ = checkpoint.restore(mngr, abstract, checkpoint.fingerprint(config, table))
     finally:
         checkpoint.close(mngr)

@@ -25,7 +25,7 @@ from absl import app, flags
 
 sys.path.insert(0, ".")  # run from the repository root: configs/ is not a package
 from configs import default  # noqa: E402
-from dvae_jax import model_grid, models, sharding, train  # noqa: E402
+from dvae_jax import model_grid, models, sharding, train, train_state  # noqa: E402
 
 _MODELS = flags.DEFINE_list("models", ["8", "16", "64"], "Model counts M (models sharding).")
 _BATCH = flags.DEFINE_integer("batch", 128, "Batch per model for the models-sharding rows.")
@@ -44,7 +44,7 @@ def bench(mode: str, num_models: int, batch: int, train_x, steps: int, chunks: i
     table = model_grid.model_table(config)
     keys = model_grid.model_keys(config, table)
     placement = sharding.plan(config, num_models)
-    states = train.init_states(config, keys, placement)
+    states = train_state.init_states(config, keys, placement)
     hp = sharding.put(model_grid.model_hparams(config, table), placement.models)
     keys = sharding.put(keys, placement.models)
     x = sharding.put(train_x, placement.replicated)

@@ -34,7 +34,7 @@ from absl import app, flags
 
 sys.path.insert(0, ".")  # run from the repository root: configs/ is not a package
 from configs import default  # noqa: E402
-from dvae_jax import model_grid, models, train  # noqa: E402
+from dvae_jax import model_grid, models, train, train_state  # noqa: E402
 
 _MODELS = flags.DEFINE_list("models", ["1", "4", "16", "64"], "Model counts M.")
 _STEPS = flags.DEFINE_integer("steps", 500, "K, steps per scan chunk.")
@@ -72,7 +72,7 @@ def _config(impl, dtype, batch):
 
 def _xla_flops_per_sample(config) -> float:
     model = models.from_config(config)
-    state = train.create_train_state(config, jax.random.key(0))
+    state = train_state.create_train_state(config, jax.random.key(0))
     hp = {
         "beta": jnp.float32(1.0),
         "rec_sigma": jnp.float32(0.01),
@@ -90,7 +90,7 @@ def bench_ours(config, num_models, train_x, steps, chunks) -> float:
     config.betas, config.num_seeds = (1.0,), num_models
     table = model_grid.model_table(config)
     keys = model_grid.model_keys(config, table)
-    states = train.init_states(config, keys)
+    states = train_state.init_states(config, keys)
     hp = model_grid.model_hparams(config, table)
     spe = train_x.shape[0] // config.batch_size
     setup = train.Setup(
@@ -111,7 +111,7 @@ def bench_ours(config, num_models, train_x, steps, chunks) -> float:
 def bench_naive(config, train_x, steps) -> float:
     """Samples/s of a Python loop over one jitted single-model step (batch gathered each step)."""
     model = models.from_config(config)
-    state = train.create_train_state(config, jax.random.key(0))
+    state = train_state.create_train_state(config, jax.random.key(0))
     hp = {
         "beta": jnp.float32(1.0),
         "rec_sigma": jnp.float32(config.rec_sigma),

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from configs import tiny
-from dvae_jax import export, model_grid, train
+from dvae_jax import export, model_grid, train_state
 
 
 @pytest.fixture(scope="module")
@@ -13,7 +13,7 @@ def grid():
     config = tiny.get_config()
     config.num_seeds = 2  # models 0 and 1 (beta 1, seeds 0 and 1) start apart
     table = model_grid.model_table(config)
-    states = train.init_states(config, model_grid.model_keys(config, table))
+    states = train_state.init_states(config, model_grid.model_keys(config, table))
     return config, states.params, table
 
 

@@ -18,7 +18,16 @@ import pytest
 
 from configs import objectives as objective_configs
 from configs import tiny
-from dvae_jax import checkpoint, config_checks, log, model_grid, models, objectives, train
+from dvae_jax import (
+    checkpoint,
+    config_checks,
+    log,
+    model_grid,
+    models,
+    objectives,
+    train,
+    train_state,
+)
 from dvae_jax.errors import ConfigError
 
 RNG = np.random.default_rng(0)
@@ -262,7 +271,7 @@ def factor_run(tmp_path_factory):
     config.batch_size, config.num_epochs = 24, 1
     first, table = train.train(config, workdir)
     keys = model_grid.model_keys(config, table)
-    init = train.init_states(config, keys)  # what the first run started from
+    init = train_state.init_states(config, keys)  # what the first run started from
     config.num_epochs = 9
     last, _ = train.train(config, workdir)
     straight, _ = train.train(config, str(tmp_path_factory.mktemp("straight")))
@@ -292,7 +301,7 @@ def test_factor_vae_trains_and_resumes_with_its_discriminator(factor_run):
     mngr = checkpoint.manager(workdir, 3)
     try:
         meta = checkpoint.fingerprint(config, factor_run["table"])
-        restored, step = checkpoint.restore(mngr, train.abstract_states(config, 2), meta)
+        restored, step = checkpoint.restore(mngr, train_state.abstract_states(config, 2), meta)
     finally:
         checkpoint.close(mngr)
     assert step == 9
@@ -336,7 +345,7 @@ def first_step(factor_run):
     @jax.jit  # one compilation for all of it
     def rebuild(p, d):
         z = model.apply({"params": p}, batch, key)["z"]
-        shuffled = objectives.shuffle_codes(jax.random.fold_in(key, train.DISC_TAG), z)
+        shuffled = objectives.shuffle_codes(jax.random.fold_in(key, train_state.DISC_TAG), z)
         return {
             "z": z,
             "shuffled": shuffled,

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 import pytest
 
-from dvae_jax import checkpoint, log, model_grid, sharding, train
+from dvae_jax import checkpoint, log, model_grid, sharding, train, train_state
 from dvae_jax.errors import ConfigError
 from tests.sharding_worker import batch_config, sweep_config
 
@@ -147,13 +147,15 @@ def test_4_device_checkpoint_continues_on_one_device(runs, tmp_path):
     placement = sharding.plan(config, 4)
     mngr = checkpoint.manager(workdir, 3)
     try:
-        abstract = train.abstract_states(config, 4, placement)
+        abstract = train_state.abstract_states(config, 4, placement)
         meta = checkpoint.fingerprint(config, model_grid.model_table(config))
         restored, step = checkpoint.restore(mngr, abstract, meta)
     finally:
         checkpoint.close(mngr)
     assert step == 3
-    fresh = train.init_states(config, model_grid.model_keys(config, model_grid.model_table(config)))
+    fresh = train_state.init_states(
+        config, model_grid.model_keys(config, model_grid.model_table(config))
+    )
     for r, f in zip(jax.tree.leaves(restored), jax.tree.leaves(fresh), strict=True):
         assert r.sharding == f.sharding == placement.models
         assert r.dtype == f.dtype and r.weak_type == f.weak_type

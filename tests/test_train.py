@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from configs import tiny
-from dvae_jax import checkpoint, data, log, model_grid, models, objectives, train
+from dvae_jax import checkpoint, data, log, model_grid, models, objectives, train, train_state
 from dvae_jax import robot as robot_lib
 from dvae_jax.errors import ConfigError
 from dvae_jax.metrics.mig import mig
@@ -116,7 +116,9 @@ def test_models_sharing_a_seed_id_share_their_init():
     config.betas, config.num_seeds = (1.0, 5.0), 2  # models (1,0) (1,1) (5,0) (5,1)
     table = model_grid.model_table(config)
     assert [(m["beta"], m["seed"]) for m in table] == [(1.0, 0), (1.0, 1), (5.0, 0), (5.0, 1)]
-    params = jax.tree.leaves(_host(train.init_states(config, model_grid.model_keys(config, table))))
+    params = jax.tree.leaves(
+        _host(train_state.init_states(config, model_grid.model_keys(config, table)))
+    )
     for p in params:
         np.testing.assert_array_equal(p[0], p[2])
         np.testing.assert_array_equal(p[1], p[3])
@@ -230,7 +232,7 @@ def test_data_order_is_a_fresh_permutation_per_model_and_epoch(monkeypatch):
     config = tiny.get_config()
     table = [{"seed": s} for s in (0, 1, 0)]
     keys = model_grid.model_keys(config, table)
-    states = train.TrainState(step=jnp.zeros(3, jnp.int32), params=jnp.zeros(3), opt_state=())
+    states = train_state.TrainState(step=jnp.zeros(3, jnp.int32), params=jnp.zeros(3), opt_state=())
     setup = train.Setup(None, "none", bsz, spe, k)
     chunk = jax.jit(train.train_chunk, static_argnames="setup")
     seen = []
