@@ -20,7 +20,6 @@ Agg canvas (``plots.new_figure``), no pyplot state.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 
@@ -29,31 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 from absl import logging
 
-from dvae_jax import data, decoding, factor_grid, plots
+from dvae_jax import data, decoding, factor_grid, log, plots
 from dvae_jax import report as report_lib
-
-# The hyperparameters other than beta that an objective sweeps (objectives.SWEEPS).
-_OTHER_SWEEPS = tuple(k for k in report_lib.SYMBOLS if k != "beta")
-
-
-def swept(entry) -> tuple[str, float]:
-    """(swept hyperparameter, value) of a report model entry or a metrics.jsonl row.
-
-    Report entries name it (``"sweep"``); a metrics.jsonl row holds the objective's own
-    field (``gamma``, ``lambda_od``, ``c_max``) beside ``beta``, which is then 1.
-    """
-    if "sweep" in entry:
-        return report_lib.sweep_of(entry)
-    for name in _OTHER_SWEEPS:
-        if name in entry:
-            return name, float(entry[name])
-    return "beta", float(entry["beta"])
-
-
-def _label(name: str, value: float) -> str:
-    if name == "beta":
-        return report_lib.beta_label(value)
-    return f"{report_lib.SYMBOLS.get(name, name)}={value:g}"
 
 
 def _colours(values):
@@ -78,16 +54,16 @@ def fig5_tradeoff(models, path: str) -> str:
     """
     fig, axes = plots.new_figure(1, 1, panel_inches=5.0)
     ax = axes[0, 0]
-    name = swept(models[0])[0]
+    name = report_lib.swept(models[0])[0]
     symbol = report_lib.SYMBOLS.get(name, name)
-    colours = _colours([swept(m)[1] for m in models])
+    colours = _colours([report_lib.swept(m)[1] for m in models])
     mig = np.asarray([m.get("mig", math.nan) for m in models], np.float64)
     use_mig = bool(np.isfinite(mig).any())
     for value, colour in colours.items():
-        group = [m for m in models if swept(m)[1] == value]
+        group = [m for m in models if report_lib.swept(m)[1] == value]
         x = np.asarray([m["mig"] if use_mig else value for m in group], np.float64)
         y = np.asarray([m["rec_loss"] for m in group], np.float64)
-        label = _label(name, value)
+        label = report_lib.sweep_label(name, value)
         ax.scatter(
             x,
             y,
@@ -124,44 +100,11 @@ def fig5_tradeoff(models, path: str) -> str:
     return plots.save_figure(fig, path)
 
 
-def read_metrics_jsonl(path: str) -> list[dict]:
-    """Rows of ``metrics.jsonl`` (blank or broken lines skipped)."""
-    rows = []
-    with open(path) as f:
-        for line in f:
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return rows
-
-
-def training_curves(rows, field: str) -> dict:
-    """Per swept value (β or the objective's own): (epochs [S], values [S]), the mean
-    over seeds of ``field`` at each step."""
-    acc: dict[float, dict[int, list]] = {}
-    for r in rows:
-        v = r.get(field)
-        if v is None or not math.isfinite(float(v)):
-            continue
-        acc.setdefault(swept(r)[1], {}).setdefault(int(r["step"]), []).append(
-            (float(r.get("epoch", r["step"])), float(v))
-        )
-    out = {}
-    for value, steps in sorted(acc.items()):
-        keys = sorted(steps)
-        out[value] = (
-            np.asarray([np.mean([e for e, _ in steps[k]]) for k in keys]),
-            np.asarray([np.mean([v for _, v in steps[k]]) for k in keys]),
-        )
-    return out
-
-
 def fig6_training(rows, path: str) -> str:
     """Reconstruction term, KL and MIG over epochs (per swept value, mean over seeds)."""
     fig, axes = plots.new_figure(1, 3, panel_inches=3.6)
-    name = swept(rows[0])[0] if rows else "beta"
-    colours = _colours([swept(r)[1] for r in rows])
+    name = report_lib.swept(rows[0])[0] if rows else "beta"
+    colours = _colours([report_lib.swept(r)[1] for r in rows])
     # The batch MSE in normalised joint units (the paper's Rec_loss) where it is logged,
     # else the reconstruction term of the loss, whose scale depends on rec_sigma.
     rec = "mse" if any("mse" in r for r in rows) else "rec"
@@ -170,8 +113,8 @@ def fig6_training(rows, path: str) -> str:
         ("kl", "KL(q(z|x) ‖ N(0, I)) (nats)", True),
         ("mig", "MIG", False),
     )
-    for ax, (field, ylabel, log) in zip(axes[0], panels, strict=True):
-        curves = training_curves(rows, field)
+    for ax, (field, ylabel, log_y) in zip(axes[0], panels, strict=True):
+        curves = log.training_curves(rows, field)
         for key, (epoch, value) in curves.items():
             ax.plot(
                 epoch,
@@ -179,11 +122,11 @@ def fig6_training(rows, path: str) -> str:
                 "-o" if len(epoch) < 30 else "-",
                 ms=3,
                 color=colours[key],
-                label=_label(name, key),
+                label=report_lib.sweep_label(name, key),
             )
         if not curves:
             ax.text(0.5, 0.5, f"no '{field}' in metrics.jsonl", ha="center", transform=ax.transAxes)
-        elif log and all(np.all(v > 0) for _, v in curves.values()):
+        elif log_y and all(np.all(v > 0) for _, v in curves.values()):
             ax.set_yscale("log")
         ax.set_xlabel("epoch")
         ax.set_ylabel(ylabel)
@@ -320,7 +263,7 @@ def figure_models(models, all_models: bool) -> list[int]:
         return list(range(len(models)))
     first: dict[float, int] = {}
     for i, m in enumerate(models):
-        first.setdefault(swept(m)[1], i)
+        first.setdefault(report_lib.swept(m)[1], i)
     return sorted(first.values())
 
 
@@ -385,7 +328,7 @@ def write_figures(config, workdir: str, report: dict, ctx) -> list[str]:
     written = [fig5_tradeoff(models, os.path.join(out_dir, "fig5_tradeoff.png"))]
     jsonl = os.path.join(workdir, "metrics.jsonl")
     if os.path.exists(jsonl):
-        rows = read_metrics_jsonl(jsonl)
+        rows = log.read_metrics_jsonl(jsonl)
         written.append(fig6_training(rows, os.path.join(out_dir, "fig6_training.png")))
     else:
         logging.info("no %s: Fig. 6 skipped", jsonl)
@@ -407,7 +350,7 @@ def write_figures(config, workdir: str, report: dict, ctx) -> list[str]:
 
     for m in figure_models(models, bool(ev.figure_all_models)):
         entry = models[m]
-        name, value = swept(entry)
+        name, value = report_lib.swept(entry)
         tag = f"model{entry['index']}_{name}{value:g}_seed{entry['seed']}"
         title = f"({report_lib.SYMBOLS.get(name, name)}={value:g}, seed {entry['seed']})"
         a = arrays_fn(ctx.params, m, ctx.dataset.joints, rows7, ref_row, rows9, values, iso_key)

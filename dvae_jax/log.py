@@ -23,6 +23,8 @@ import time
 import numpy as np
 from absl import logging
 
+from dvae_jax import report as report_lib
+
 
 class MetricsWriter:
     """Appends rows to ``workdir/metrics.jsonl``, consistent with the checkpoint resumed.
@@ -121,3 +123,36 @@ def progress_line(step, num_steps, epoch, samples_per_s, eta_s, means: dict) -> 
         float(np.mean(means["kl"])),
         loss.shape[0],
     )
+
+
+def read_metrics_jsonl(path: str) -> list[dict]:
+    """Rows of ``metrics.jsonl`` (blank or broken lines skipped)."""
+    rows = []
+    with open(path) as f:
+        for line in f:
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return rows
+
+
+def training_curves(rows, field: str) -> dict:
+    """Per swept value (β or the objective's own): (epochs [S], values [S]), the mean
+    over seeds of ``field`` at each step."""
+    acc: dict[float, dict[int, list]] = {}
+    for r in rows:
+        v = r.get(field)
+        if v is None or not math.isfinite(float(v)):
+            continue
+        acc.setdefault(report_lib.swept(r)[1], {}).setdefault(int(r["step"]), []).append(
+            (float(r.get("epoch", r["step"])), float(v))
+        )
+    out = {}
+    for value, steps in sorted(acc.items()):
+        keys = sorted(steps)
+        out[value] = (
+            np.asarray([np.mean([e for e, _ in steps[k]]) for k in keys]),
+            np.asarray([np.mean([v for _, v in steps[k]]) for k in keys]),
+        )
+    return out

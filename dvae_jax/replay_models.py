@@ -118,7 +118,7 @@ def _model_meta(meta) -> dict:
 
 
 def _model_tag(entry) -> str:
-    name, value = figures.swept(entry)
+    name, value = report_lib.swept(entry)
     return f"model{entry['index']}_{name}{value:g}_seed{entry['seed']}"
 
 
@@ -191,7 +191,7 @@ def replay_trained_models(config, trained, rp: Replayer, dataset, test_idx):
     jobs = []
     for m in figures.figure_models(models, bool(ev.figure_all_models)):
         e = models[m]
-        name, value = figures.swept(e)
+        name, value = report_lib.swept(e)
         symbol = f"{report_lib.SYMBOLS.get(name, name)}={value:g}"
         labels = [f"{symbol} s{e['seed']} {names[int(s)]}" for s in shape_ids[pick]]
         jobs.append((f"replay_decoded_{_model_tag(e)}.png", q_dec[m, pick], labels))

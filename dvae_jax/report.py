@@ -91,6 +91,31 @@ def sweep_of(entry) -> tuple[str, float]:
     return name, float(entry[name])
 
 
+# The hyperparameters other than beta that an objective sweeps (objectives.SWEEPS).
+_OTHER_SWEEPS = tuple(k for k in SYMBOLS if k != "beta")
+
+
+def swept(entry) -> tuple[str, float]:
+    """(swept hyperparameter, value) of a report model entry or a metrics.jsonl row.
+
+    Report entries name it (``"sweep"``); a metrics.jsonl row holds the objective's own
+    field (``gamma``, ``lambda_od``, ``c_max``) beside ``beta``, which is then 1.
+    """
+    if "sweep" in entry:
+        return sweep_of(entry)
+    for name in _OTHER_SWEEPS:
+        if name in entry:
+            return name, float(entry[name])
+    return "beta", float(entry["beta"])
+
+
+def sweep_label(name: str, value: float) -> str:
+    """``"VAE (β=1)"``, ``"β=5"``, ``"γ=10"``: a swept hyperparameter's value for people."""
+    if name == "beta":
+        return beta_label(value)
+    return f"{SYMBOLS.get(name, name)}={value:g}"
+
+
 def group_key(entry) -> str:
     """by_beta's key of a model entry: ``"5"`` for β = 5, ``"gamma=10"`` for γ = 10."""
     name, value = sweep_of(entry)
@@ -98,8 +123,8 @@ def group_key(entry) -> str:
 
 
 def group_label(agg) -> str:
-    name, value = agg.get("sweep", "beta"), float(agg.get("value", agg["beta"]))
-    return beta_label(value) if name == "beta" else f"{SYMBOLS.get(name, name)}={value:g}"
+    """The label of a by_beta group: ``"VAE (β=1)"``, ``"β=5"``, ``"γ=10"``."""
+    return sweep_label(agg.get("sweep", "beta"), float(agg.get("value", agg["beta"])))
 
 
 def _is_number(v) -> bool:

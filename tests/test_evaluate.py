@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from configs import default
-from dvae_jax import data, decoding, evaluate, factor_grid, figures, report
+from dvae_jax import data, decoding, evaluate, factor_grid, figures, log, report
 from dvae_jax import robot as robot_lib
 from dvae_jax.errors import ConfigError
 from dvae_jax.metrics import iso9283
@@ -243,7 +243,7 @@ def test_figures_write_pngs(setup, tmp_path):
         assert os.path.dirname(p) == str(tmp_path / "figures")
         with open(p, "rb") as f:
             assert f.read(8) == b"\x89PNG\r\n\x1a\n"
-    curves = figures.training_curves(rows, "mig")
+    curves = log.training_curves(rows, "mig")
     np.testing.assert_allclose(curves[1.0][1], [0.01, 0.03, 0.05])
     np.testing.assert_allclose(curves[1.0][0], [0.1, 0.3, 0.5])
 
@@ -311,7 +311,7 @@ def test_figures_group_by_the_objectives_own_hyperparameter(tmp_path):
         for g in (10.0, 20.0)
         for s in (10, 20)
     ]
-    curves = figures.training_curves(rows, "kl")
+    curves = log.training_curves(rows, "kl")
     assert sorted(curves) == [10.0, 20.0]
     np.testing.assert_allclose(curves[20.0][1], [30.0, 40.0])
     for m, (r, v) in zip(models, [(1e-3, 0.1), (2e-3, 0.2), (3e-3, 0.3)], strict=True):
