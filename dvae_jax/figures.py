@@ -350,9 +350,8 @@ def write_figures(config, workdir: str, report: dict, ctx) -> list[str]:
 
     for m in figure_models(models, bool(ev.figure_all_models)):
         entry = models[m]
-        name, value = report_lib.swept(entry)
-        tag = f"model{entry['index']}_{name}{value:g}_seed{entry['seed']}"
-        title = f"({report_lib.SYMBOLS.get(name, name)}={value:g}, seed {entry['seed']})"
+        tag = report_lib.model_tag(entry)
+        title = f"({report_lib.sweep_text(*report_lib.swept(entry))}, seed {entry['seed']})"
         a = arrays_fn(ctx.params, m, ctx.dataset.joints, rows7, ref_row, rows9, values, iso_key)
         a = jax.device_get(a)
         orig, dec = np.split(a["orig7"], splits), np.split(a["dec7"], splits)

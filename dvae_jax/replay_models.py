@@ -117,11 +117,6 @@ def _model_meta(meta) -> dict:
     return out
 
 
-def _model_tag(entry) -> str:
-    name, value = report_lib.swept(entry)
-    return f"model{entry['index']}_{name}{value:g}_seed{entry['seed']}"
-
-
 def replay_trained_models(config, trained, rp: Replayer, dataset, test_idx):
     """Replays every trained model's decoded test tasks and traversals (one replay pass).
 
@@ -191,10 +186,9 @@ def replay_trained_models(config, trained, rp: Replayer, dataset, test_idx):
     jobs = []
     for m in figures.figure_models(models, bool(ev.figure_all_models)):
         e = models[m]
-        name, value = report_lib.swept(e)
-        symbol = f"{report_lib.SYMBOLS.get(name, name)}={value:g}"
+        symbol = report_lib.sweep_text(*report_lib.swept(e))
         labels = [f"{symbol} s{e['seed']} {names[int(s)]}" for s in shape_ids[pick]]
-        jobs.append((f"replay_decoded_{_model_tag(e)}.png", q_dec[m, pick], labels))
+        jobs.append((f"replay_decoded_{report_lib.model_tag(e)}.png", q_dec[m, pick], labels))
     return models, settings, jobs
 
 

@@ -109,11 +109,20 @@ def swept(entry) -> tuple[str, float]:
     return "beta", float(entry["beta"])
 
 
-def sweep_label(name: str, value: float) -> str:
-    """``"VAE (β=1)"``, ``"β=5"``, ``"γ=10"``: a swept hyperparameter's value for people."""
-    if name == "beta":
-        return beta_label(value)
+def sweep_text(name: str, value: float) -> str:
+    """``"β=1"``, ``"γ=10"``: a swept hyperparameter's value in its symbol."""
     return f"{SYMBOLS.get(name, name)}={value:g}"
+
+
+def sweep_label(name: str, value: float) -> str:
+    """``"VAE (β=1)"``, ``"β=5"``, ``"γ=10"``: a swept value as a legend names it."""
+    return beta_label(value) if name == "beta" else sweep_text(name, value)
+
+
+def model_tag(entry) -> str:
+    """``"model2_beta5_seed0"``, ``"model1_gamma20_seed0"``: a model in file names."""
+    name, value = swept(entry)
+    return f"model{entry['index']}_{name}{value:g}_seed{entry['seed']}"
 
 
 def group_key(entry) -> str:

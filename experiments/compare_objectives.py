@@ -138,8 +138,8 @@ def markdown(rows: list[dict]) -> str:
     head = ["objective", "swept", "seeds", *[h for _, h in COLUMNS], "train (s)"]
     lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
     for r in rows:
-        symbol = report_lib.SYMBOLS.get(r["sweep"], r["sweep"])
-        cells = [r["objective"], f"{symbol}={r['value']:g}", str(r["num_seeds"])]
+        swept = report_lib.sweep_text(r["sweep"], r["value"])
+        cells = [r["objective"], swept, str(r["num_seeds"])]
         cells += [report_lib.fmt(r[k]) for k, _ in COLUMNS]
         cells.append(f"{r['train_s']:.0f}")
         lines.append("| " + " | ".join(cells) + " |")
