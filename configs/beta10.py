@@ -2,9 +2,9 @@
 
     python -m dvae_jax.main --config=configs/beta10.py --workdir=runs/beta10
 
-Expected runtime on one H100: not yet measured end to end. From the benchmark's step
-rate (3,472 steps/s for one float32 model, experiments/results/train_gpu.md) training
-should take about 3.3 min (691,200 steps) plus compilation; the evaluation is unmeasured.
+Runtime on one H100: as configs/beta5.py (same network, same cost per step; beta does
+not change it): ~3.3 min of training at the 4.5e5 samples/s measured for beta5.py, plus
+~2 min of startup, compilation and evaluation (experiments/results/beta5_h100/).
 Several seeds at once: add --config.num_seeds=5.
 """
 

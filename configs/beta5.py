@@ -2,9 +2,11 @@
 
     python -m dvae_jax.main --config=configs/beta5.py --workdir=runs/beta5
 
-Expected runtime on one H100: not yet measured end to end. From the benchmark's step
-rate (3,472 steps/s for one float32 model, experiments/results/train_gpu.md) training
-should take about 3.3 min (691,200 steps) plus compilation; the evaluation is unmeasured.
+Runtime on one H100 (measured 2026-12-13, experiments/results/beta5_h100/): one epoch
+end to end took 2 min 14 s — startup 11 s, compilation 13 s, training at 4.5e5
+samples/s (3,500 steps/s), evaluation 105 s (the metric suite 59 s of it). At that rate
+the 100 epochs (691,200 steps) train in about 3.3 min, so the whole run takes ~5.5 min
+(the 100-epoch run itself was not timed).
 Several seeds at once: add --config.num_seeds=5.
 """
 

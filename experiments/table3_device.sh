@@ -3,9 +3,11 @@
 #
 #   OUT=/tmp/out bash experiments/table3_device.sh          # the paper's grid, 3 seeds
 #   BETAS='(1.,5.)' EPOCHS=70 TRAIN_S=330 bash experiments/table3_device.sh
+#   EXTRA='--config.rec_sigma=0.057' WORKDIR=runs/sigma bash experiments/table3_device.sh
 #
 # Trains CONFIG (configs/sweep.py) with BETAS x SEEDS models for EPOCHS epochs in
-# DTYPE into runs/table3 (resuming what is there), at most TRAIN_S seconds (training and
+# DTYPE (and any further --config flags in EXTRA, split on spaces) into runs/table3
+# (resuming what is there), at most TRAIN_S seconds (training and
 # the GPU-side evaluation without the disentanglement metrics). From EXPORT_AFTER s on,
 # a background loop exports the latest checkpoint's parameters to $OUT every minute
 # (experiments/table3.py --stage=export, on the CPU), so a call cut short still returns
@@ -24,10 +26,13 @@ DTYPE=${DTYPE:-bfloat16}
 TRAIN_S=${TRAIN_S:-540}
 EXPORT_AFTER=${EXPORT_AFTER:-150}
 WORKDIR=${WORKDIR:-runs/table3}
+EXTRA=${EXTRA:-}
 export PYTHONUNBUFFERED=1
 
 flags=(--config="$CONFIG" --config.betas="$BETAS" --config.num_seeds="$SEEDS"
   --config.num_epochs="$EPOCHS" --config.dtype="$DTYPE")
+# shellcheck disable=SC2206  # EXTRA is a list of flags: split on purpose
+flags+=($EXTRA)
 card=$OUT/card.txt
 {
   nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader || true

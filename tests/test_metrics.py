@@ -117,6 +117,23 @@ def test_mig_disentangled_random_and_duplicated():
     assert metrics.mig(np.concatenate([z, z[:, :1]], axis=1), f) < 0.7  # factor 0 duplicated
 
 
+def test_pair_information_sees_a_ring_that_single_codes_fold():
+    # A cyclic factor of 40 values as (cos, sin): the pair identifies every value (all 40
+    # fall in distinct cells of the 21 x 21 grid), while each single code confuses k with
+    # its mirror image, so it cannot exceed 1 - (38/40) log 2 / log 40 = 0.82 of H.
+    from dvae_jax.metrics.mig import mig_matrix, pair_information
+
+    k = np.arange(40)
+    ring = np.stack([np.cos(2 * np.pi * k / 40), np.sin(2 * np.pi * k / 40)], axis=1)
+    noise = np.random.default_rng(0).normal(size=(40, 1))
+    codes, factors = np.concatenate([ring, noise], axis=1), k[:, None]
+    assert pair_information(codes, factors)[0] == pytest.approx(1.0, abs=1e-12)
+    mi, entropy = mig_matrix(codes, factors)
+    assert np.all(mi[:2, 0] / entropy[0] <= 1 - 38 / 40 * np.log(2) / np.log(40) + 1e-12)
+    with pytest.raises(ValueError, match="at least 2 codes"):
+        pair_information(codes[:, :1], factors)
+
+
 def test_mig_invariant_to_permutation_and_positive_rescaling():
     f = _factors(1500)
     z = _good_codes(f, noise=0.3)
