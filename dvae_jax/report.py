@@ -19,6 +19,7 @@ import os
 
 import numpy as np
 
+from dvae_jax import factor_grid
 from dvae_jax import robot as robot_lib
 
 # The paper's Table 3 numbers that we know, by metric and beta. Every other paper cell is
@@ -54,6 +55,13 @@ EXTRA_ROWS = (
         (f"joint_{stat}_{name}_{unit}", f"{name} error, {stat.replace('_', '-')} ({unit})")
         for name, unit in zip(robot_lib.JOINT_NAMES, robot_lib.JOINT_UNITS, strict=True)
         for stat in ("rms", "max_abs")
+    ),
+    # Per factor (metrics.compute_all): where MIG's mean comes from, and whether a pair
+    # of codes carries what no single code does (orientation is cyclic: a ring).
+    *((f"mig_gap_{k}", f"MIG term, {name}") for k, name in enumerate(factor_grid.FACTOR_NAMES)),
+    *(
+        (f"pair_share_{k}", f"Best code pair's share of H({name})")
+        for k, name in enumerate(factor_grid.FACTOR_NAMES)
     ),
 )
 # Per-model table columns: key, header, and the key of its spread over tasks (or None).

@@ -157,7 +157,7 @@ def _fake_compute_all(dataset, sizes):
         want = np.asarray(dataset.joints)[[3, 17, 40]].reshape(3, -1)  # rows by index arithmetic
         np.testing.assert_allclose(codes, want, rtol=1e-6)
         keys = evaluate.DISENTANGLEMENT_KEYS
-        return {k: 0.1 * (i + 1) for i, k in enumerate(keys)}
+        return {**{k: 0.1 * (i + 1) for i, k in enumerate(keys)}, "mig_gap_2": 0.25}
 
     return compute_all
 
@@ -198,6 +198,9 @@ def test_report_has_every_field(setup, tmp_path, monkeypatch):
     md = (tmp_path / "report.md").read_text()
     assert "Table 3" in md and "0.015" in md and "0.206" in md and "n/a" in md
     assert "0.053" in md and "0.055" in md
+    # Per-factor rows: a value where the suite gave one, "—" where it gave none.
+    assert "| MIG term, orientation | 0.25 ± 0 |" in md
+    assert "| Best code pair's share of H(shape) | — |" in md
     assert loaded["paper"] == {
         "mig": {"1": 0.015, "5": 0.206},
         "accuracy_m": {"1": 0.053, "5": 0.055},

@@ -326,8 +326,16 @@ def test_compute_all_tiny():
         "factor_vae",
         "factor_vae_train",
         "factor_vae_num_active_dims",
+        "mig_gap_0",
+        "mig_gap_1",
+        "pair_share_0",
+        "pair_share_1",
     }
     assert set(out) == expected
+    # The per-factor terms are MIG's own: their mean is the MIG.
+    assert np.mean([out["mig_gap_0"], out["mig_gap_1"]]) == pytest.approx(out["mig"], abs=1e-12)
+    # A pair holds at least what its best code holds, which is at least the MIG term.
+    assert out["pair_share_0"] >= out["mig_gap_0"] and out["pair_share_1"] >= out["mig_gap_1"]
     assert all(isinstance(v, float) and np.isfinite(v) for v in out.values())
     assert out["mig"] > 0.9 and out["dci_disentanglement"] > 0.9 and out["beta_vae"] > 0.9
     again = metrics.compute_all(

@@ -30,7 +30,7 @@ from dvae_jax.metrics.beta_vae import beta_vae
 from dvae_jax.metrics.dci import completeness, dci, disentanglement
 from dvae_jax.metrics.factor_vae import factor_vae
 from dvae_jax.metrics.jemmig import jemmig
-from dvae_jax.metrics.mig import mig
+from dvae_jax.metrics.mig import gaps, mig, mig_matrix, pair_information
 from dvae_jax.metrics.modularity import explicitness, modularity
 from dvae_jax.metrics.sap import sap
 from dvae_jax.metrics.utils import grid_representation
@@ -83,7 +83,13 @@ def run_metric(name: str, represent, factor_sizes: Sequence[int], key, **setting
     if name == "mig":
         factors = utils.sample_factors(key, s["num_train"], factor_sizes)
         codes = utils.represent_batched(represent, factors, s["represent_batch"])
-        return {"mig": mig(codes, factors, s["num_bins"]), **jemmig(codes, factors, s["num_bins"])}
+        gap = gaps(*mig_matrix(codes, factors, s["num_bins"]))  # exactly mig()'s terms
+        out = {"mig": float(np.mean(gap)), **jemmig(codes, factors, s["num_bins"])}
+        out.update({f"mig_gap_{k}": float(g) for k, g in enumerate(gap)})
+        if codes.shape[1] > 1:  # the best pair of codes (a ring carries a cyclic factor)
+            pair = pair_information(codes, factors, s["num_bins"])
+            out.update({f"pair_share_{k}": float(v) for k, v in enumerate(pair)})
+        return out
     if name == "dci":
         data = _train_test(represent, factor_sizes, key, s)
         return dci(*data, classifier=s["dci_classifier"], block=s["gbt_block"])
@@ -141,7 +147,10 @@ def compute_all(
       accuracy), ``dci_informativeness_train``, ``sap``, ``modularity``,
       ``explicitness`` (test), ``explicitness_train``, ``beta_vae`` (eval accuracy),
       ``beta_vae_train``, ``factor_vae`` (eval accuracy), ``factor_vae_train``,
-      ``factor_vae_num_active_dims``. All are higher-is-better except
+      ``factor_vae_num_active_dims``; per factor k, from MIG's sample, ``mig_gap_k``
+      (its MIG term; their mean is ``mig``) and, with two codes or more,
+      ``pair_share_k`` (``mig.pair_information``: the best pair of codes' share of
+      H(y_k); not in the library). All are higher-is-better except
       ``jemmig_normalized`` and ``jemmig_raw_nats``.
     """
     unknown = set(overrides) - set(DEFAULTS)
