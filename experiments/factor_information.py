@@ -54,18 +54,17 @@ _SEED = flags.DEFINE_integer("seed", 0, "Key of the factor draw.")
 def information(encode_fn, params, joints, sizes, factors):
     """([M, L, K] I(z_l; y_k) / H(y_k), [M, K] the best pair's share) of every model's
     encoder mean on ``factors`` [N, K]."""
-    rows = factor_grid.factors_to_index(jnp.asarray(factors, jnp.int32), sizes)
 
     @jax.jit
-    def encode(p, x):
-        return encode_fn(p, x)[0]
+    def encode(p, classes):
+        return encode_fn(p, joints[factor_grid.factors_to_index(classes, sizes)])[0]
 
     num_models = jax.tree.leaves(params)[0].shape[0]
     singles, pairs = [], []
     for m in range(num_models):
         p = jax.tree.map(lambda a, m=m: a[m], params)
-        codes = np.concatenate(
-            [np.asarray(encode(p, joints[rows[i : i + 8192]])) for i in range(0, len(rows), 8192)]
+        codes = metric_utils.represent_batched(
+            lambda c, p=p: encode(p, jnp.asarray(c, jnp.int32)), factors
         )
         mi, entropy = mig_matrix(codes, factors)
         singles.append(mi / entropy[None, :])

@@ -39,7 +39,7 @@ def pair_information(codes, factors, num_bins: int = 20) -> np.ndarray:
     A pair's two histogram labels form one variable of (B + 1)² cells. It tells a factor
     spread over two codes from one that no code carries, e.g. a cyclic factor encoded as
     a ring (cos, sin), which any single monotone code must fold in half. The plug-in
-    estimate's upward bias is about (cells - 1)(|y_k| - 1) / (2N) nats.
+    estimate's upward bias is about (occupied cells - 1)(|y_k| - 1) / (2N) nats.
     """
     codes = utils.check_codes(codes)
     factors = utils.check_factors(factors, codes.shape[0])
