@@ -5,7 +5,8 @@ device machine returns files of at most 16 MB, and the evaluation needs the para
 alone (3.5 MB per model of the default network). ``save_params`` writes the rows of some
 models of the grid to one file, ``load_params`` stacks any number of such files back into
 the model axis, so ``evaluate.evaluate_workdir(config, dir, (model, params, table))``
-evaluates them where the checkpoint never was.
+evaluates them where the checkpoint never was. ``load_runs`` does the same for several
+runs at once (e.g. a sweep trained one β per device call), renumbering their models.
 
 A file holds one array per parameter leaf (flattened name ``"encoder/Dense_0/kernel"``,
 shape [S, ...] for its S models) and ``models_table``: the JSON of those models' rows of
@@ -14,11 +15,13 @@ shape [S, ...] for its S models) and ``models_table``: the JSON of those models'
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 from collections.abc import Iterable, Sequence
 
 import flax.traverse_util
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -70,3 +73,32 @@ def load_params(paths: Sequence[str]):
         {k: jnp.asarray(v) for k, v in flat.items()}, sep="/"
     )
     return params, [table[i] for i in order]
+
+
+def load_runs(dirs: Sequence[str], pattern: str = "params_*.npz"):
+    """(params [M, ...], models table) of several runs' exported files, one model axis.
+
+    Each folder holds one run's files (``load_params`` of its ``pattern`` matches); the
+    runs are stacked in the order given and ``index`` renumbered 0..M-1 along the new
+    axis (each run numbers its own models from 0), every other field kept.
+
+    Raises:
+      FileNotFoundError: a folder without matching files; ValueError: runs of
+      different networks.
+    """
+    runs = []
+    for d in dirs:
+        paths = sorted(glob.glob(os.path.join(d, pattern)))
+        if not paths:
+            raise FileNotFoundError(f"load_runs: no {pattern} in {d!r}")
+        runs.append(load_params(paths))
+    if not runs:
+        raise FileNotFoundError("load_runs: no folders given")
+    trees = {jax.tree.structure(p) for p, _ in runs}
+    shapes = {tuple(x.shape[1:] for x in jax.tree.leaves(p)) for p, _ in runs}
+    if len(trees) != 1 or len(shapes) != 1:
+        raise ValueError(f"load_runs: {list(dirs)} hold different networks")
+    table = [m for _, t in runs for m in t]
+    table = [{**m, "index": i} for i, m in enumerate(table)]
+    params = jax.tree.map(lambda *xs: jnp.concatenate(xs), *[p for p, _ in runs])
+    return params, table

@@ -23,7 +23,6 @@ term) and the largest over pairs of codes; the figure shows the [L, K] matrices.
 
 from __future__ import annotations
 
-import glob
 import json
 import os
 import sys
@@ -45,7 +44,9 @@ from dvae_jax.metrics.mig import gaps as mig_gaps  # noqa: E402
 from dvae_jax.metrics.mig import mig_matrix, pair_information  # noqa: E402
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.", lock_config=True)
-_PARAMS_DIR = flags.DEFINE_string("params_dir", None, "Folder of params_*.npz (export.py).")
+_PARAMS_DIR = flags.DEFINE_list(
+    "params_dir", None, "Folder(s) of params_*.npz (export.py), one per training run."
+)
 _OUT = flags.DEFINE_string("out", None, "Output folder.")
 _POINTS = flags.DEFINE_integer("num_points", 100000, "Grid points drawn.")
 _SEED = flags.DEFINE_integer("seed", 0, "Key of the factor draw.")
@@ -133,9 +134,7 @@ def main(argv):
     config = _CONFIG.value
     robot = robot_lib.Scara.from_config(config.robot)
     dataset = data.build_dataset(config.data, robot)
-    params, table = export_lib.load_params(
-        sorted(glob.glob(os.path.join(_PARAMS_DIR.value, "params_*.npz")))
-    )
+    params, table = export_lib.load_runs(_PARAMS_DIR.value)
     sizes = factor_grid.TaskGrid.from_config(config.data).sizes
     factors = metric_utils.sample_factors(jax.random.key(_SEED.value), _POINTS.value, sizes)
     encode_fn, _ = dec_lib.model_fns(models.from_config(config))

@@ -15,9 +15,11 @@ models from them.
     python experiments/table3.py --stage=evaluate --config=configs/sweep.py \
         --config.num_seeds=3 --config.dtype=bfloat16 \
         --workdir=experiments/results/table3 --params_dir=DIR
+    # a sweep trained in several calls (e.g. one beta per call): list their folders, in
+    # the config's beta order; the models are renumbered along one axis
+    python experiments/table3.py --stage=evaluate ... --params_dir=DIR1,DIR2
 """
 
-import glob
 import os
 import shutil
 import sys
@@ -34,7 +36,9 @@ _CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.", lock_c
 _WORKDIR = flags.DEFINE_string("workdir", None, "Trained workdir (export) or output (evaluate).")
 _STAGE = flags.DEFINE_enum("stage", None, ["export", "evaluate"], "What to do.")
 _OUT = flags.DEFINE_string("out", None, "export: folder for the npz files.")
-_PARAMS_DIR = flags.DEFINE_string("params_dir", None, "evaluate: folder of the npz files.")
+_PARAMS_DIR = flags.DEFINE_list(
+    "params_dir", None, "evaluate: folder(s) of the npz files, one per training run."
+)
 
 
 def export(config, workdir: str, out: str) -> None:
@@ -51,14 +55,19 @@ def export(config, workdir: str, out: str) -> None:
             shutil.copy(os.path.join(workdir, name), os.path.join(out, name))
 
 
-def evaluate_exported(config, workdir: str, params_dir: str) -> dict:
-    """evaluate.evaluate_workdir, with the parameters read from the exported files."""
+def evaluate_exported(config, workdir: str, params_dirs: list[str]) -> dict:
+    """evaluate.evaluate_workdir, with the parameters read from the exported files of one
+    or more runs (``export.load_runs``); their metrics.jsonl are joined for Fig. 6, which
+    averages over seeds by swept value and so does not need the renumbered indices."""
+    params, table = export_lib.load_runs(params_dirs, "params_beta*.npz")
     os.makedirs(workdir, exist_ok=True)
-    if os.path.exists(os.path.join(params_dir, "metrics.jsonl")):
-        shutil.copy(os.path.join(params_dir, "metrics.jsonl"), workdir)  # Fig. 6
-    params, table = export_lib.load_params(
-        sorted(glob.glob(os.path.join(params_dir, "params_beta*.npz")))
-    )
+    logs = [os.path.join(d, "metrics.jsonl") for d in params_dirs]
+    if any(os.path.exists(p) for p in logs):
+        with open(os.path.join(workdir, "metrics.jsonl"), "w") as out:
+            for path in filter(os.path.exists, logs):
+                with open(path) as f:
+                    text = f.read()
+                out.write(text if text.endswith("\n") or not text else text + "\n")
     return evaluate.evaluate_workdir(config, workdir, (models.from_config(config), params, table))
 
 

@@ -45,3 +45,36 @@ def test_bad_file_sets_fail_clearly(grid, tmp_path):
         export.load_params([])
     with pytest.raises(ValueError, match="no models"):
         export.save_params(str(tmp_path / "c.npz"), params, table, [])
+
+
+def test_runs_stack_in_given_order_and_renumber(grid, tmp_path):
+    _, params, table = grid
+    half = len(table) // 2
+    # Two runs as two device calls would give them: each numbers its own models from 0.
+    export.save_params(str(tmp_path / "a" / "params_beta1.npz"), params, table, range(half))
+    rest = jax.tree.map(lambda x: x[half:], params)
+    rest_table = [{**m, "index": i} for i, m in enumerate(table[half:])]
+    export.save_params(
+        str(tmp_path / "b" / "params_beta4.npz"), rest, rest_table, range(len(rest_table))
+    )
+    loaded, loaded_table = export.load_runs([str(tmp_path / "a"), str(tmp_path / "b")])
+    assert loaded_table == table  # indices 0..M-1 again, beta and seed kept
+    for x, y in zip(jax.tree.leaves(params), jax.tree.leaves(loaded), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # The other order stacks the other way round.
+    _, swapped = export.load_runs([str(tmp_path / "b"), str(tmp_path / "a")])
+    assert [m["seed"] for m in swapped] == [m["seed"] for m in table[half:] + table[:half]]
+
+
+def test_runs_of_different_networks_or_no_files_fail_clearly(grid, tmp_path):
+    _, params, table = grid
+    export.save_params(str(tmp_path / "a" / "params_beta1.npz"), params, table, [0])
+    narrow = jax.tree.map(lambda x: x[..., :1] if x.ndim >= 2 else x, params)
+    export.save_params(str(tmp_path / "b" / "params_beta1.npz"), narrow, table, [0])
+    with pytest.raises(ValueError, match="different networks"):
+        export.load_runs([str(tmp_path / "a"), str(tmp_path / "b")])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="empty"):
+        export.load_runs([str(tmp_path / "a"), str(tmp_path / "empty")])
+    with pytest.raises(FileNotFoundError):
+        export.load_runs([])
