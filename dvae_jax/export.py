@@ -83,9 +83,11 @@ def load_runs(dirs: Sequence[str], pattern: str = "params_*.npz"):
     axis (each run numbers its own models from 0), every other field kept.
 
     Raises:
-      FileNotFoundError: a folder without matching files; ValueError: runs of
-      different networks.
+      FileNotFoundError: a folder without matching files; ValueError: a folder listed
+      twice, or runs of different networks.
     """
+    if len({os.path.realpath(d) for d in dirs}) != len(dirs):
+        raise ValueError(f"load_runs: a folder is listed twice in {list(dirs)}")
     runs = []
     for d in dirs:
         paths = sorted(glob.glob(os.path.join(d, pattern)))

@@ -73,6 +73,8 @@ def test_runs_of_different_networks_or_no_files_fail_clearly(grid, tmp_path):
     export.save_params(str(tmp_path / "b" / "params_beta1.npz"), narrow, table, [0])
     with pytest.raises(ValueError, match="different networks"):
         export.load_runs([str(tmp_path / "a"), str(tmp_path / "b")])
+    with pytest.raises(ValueError, match="twice"):  # would count its models twice
+        export.load_runs([str(tmp_path / "a"), str(tmp_path / "a") + "/"])
     (tmp_path / "empty").mkdir()
     with pytest.raises(FileNotFoundError, match="empty"):
         export.load_runs([str(tmp_path / "a"), str(tmp_path / "empty")])
