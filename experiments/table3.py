@@ -15,8 +15,8 @@ models from them.
     python experiments/table3.py --stage=evaluate --config=configs/sweep.py \
         --config.num_seeds=3 --config.dtype=bfloat16 \
         --workdir=experiments/results/table3 --params_dir=DIR
-    # a sweep trained in several calls (e.g. one beta per call): list their folders, in
-    # the config's beta order; the models are renumbered along one axis
+    # a sweep trained in several calls (e.g. one beta per call): list their folders; the
+    # models are stacked in that order and renumbered along one axis
     python experiments/table3.py --stage=evaluate ... --params_dir=DIR1,DIR2
 """
 

@@ -63,7 +63,10 @@ def test_runs_stack_in_given_order_and_renumber(grid, tmp_path):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     # The other order stacks the other way round.
     _, swapped = export.load_runs([str(tmp_path / "b"), str(tmp_path / "a")])
-    assert [m["seed"] for m in swapped] == [m["seed"] for m in table[half:] + table[:half]]
+    assert [m["index"] for m in swapped] == list(range(len(table)))
+    assert [(m["beta"], m["seed"]) for m in swapped] == [
+        (m["beta"], m["seed"]) for m in table[half:] + table[:half]
+    ]
 
 
 def test_runs_of_different_networks_or_no_files_fail_clearly(grid, tmp_path):
