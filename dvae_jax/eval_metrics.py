@@ -10,9 +10,14 @@ Backends (``config.eval.metrics_backend``, :func:`resolve_backend`):
   (``metrics.device.suite.compute_all_device``, vmapped over M, jitted): the same keys,
   the same sampled points, the same values to float rounding (learner-based scores
   within 1e-3; tests/test_device_*.py).
-* ``auto``: ``device`` on an accelerator; on CPU the device suite for every metric but
-  DCI, which runs on the host learner over the same grid codes (the device trees
-  measured ~3x slower than the host trees on a CPU at full factor sizes).
+* ``auto``: ``device`` on an accelerator. On a CPU the grid codes are computed once as
+  for ``device``, then each metric runs where it is faster (:data:`CPU_HOST_BUDGET`):
+  on the host algorithm over those grid codes while M x N (models x the metric's
+  ``num_train`` points) is within its budget, else on the device. DCI always runs on the
+  host trees on a CPU (the device trees measured ~3x slower there at full factor sizes).
+  On a CPU the device suite's time is mostly its compile (1-20 s per metric, paid once
+  per evaluation) and the host's grows with M x N, so a few models (configs/tiny.py,
+  quick.py, one default model) run every metric on the host, a sweep the device suite.
 
 Task space (``task_space.task_traversal_all_models``, issue 20): the code traversals of
 ``eval.task_space_tasks`` seeded test tasks, decoded, FK'd and read back as task factors
@@ -27,6 +32,7 @@ N tasks or samples, L codes, K factors, S traversal values.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 
@@ -49,19 +55,46 @@ BACKENDS = ("auto", "device", "host")
 DEVICE_ORDER = ("mig", "dci", "sap", "modularity", "explicitness", "beta_vae", "factor_vae")
 _HOST_OF = {"explicitness": "modularity"}  # the host metric that also gives it
 
+# ``auto`` on a CPU: a metric runs on the host while M x N (models x num_train points)
+# is at most its budget: the host's time grows with M x N, the device suite's is mostly
+# its compile. Measured on the shared 2-core CPU (experiments/results/evaluate_cpu.md:
+# 1,000 points at M = 1, 15, 60; 10,000 points at M = 8; the tiny models at M = 3): the
+# device suite's first call MIG 2-3 s, SAP 12-20 s, modularity + explicitness 9-17 s,
+# beta-VAE 2.5-7.6 s, FactorVAE 1.3-3 s; the host per model and 1,000 points MIG
+# 0.13-0.4 s, SAP 0.02-0.25 s, modularity 0.13-1.6 s, beta-VAE 0.06-0.3 s, FactorVAE
+# <= 0.1 s. Each budget sits near the crossover of the two (at its boundary the slower
+# side loses at most a few seconds at either size).
+CPU_HOST_BUDGET = {
+    "mig": 10_000,
+    "dci": math.inf,  # the host trees always on a CPU
+    "sap": 80_000,
+    "modularity": 10_000,
+    "beta_vae": 20_000,
+    "factor_vae": 20_000,
+}
 
-def resolve_backend(backend: str, platform: str | None = None) -> dict[str, str]:
+
+def resolve_backend(
+    backend: str, num_models: int, num_points: int, platform: str | None = None
+) -> dict[str, str]:
     """Which backend runs each host metric (``metrics.METRIC_NAMES``): {name: device|host}.
 
-    ``platform``: JAX's default backend ("cpu", "gpu", "tpu"); None asks JAX.
+    Args:
+      backend: ``metrics_backend``; num_models: M; num_points: each metric's
+        ``num_train`` (points per model); platform: JAX's default backend ("cpu",
+        "gpu", "tpu"), None asks JAX. ``auto``: every metric on the device on an
+        accelerator; on a CPU on the host where M x num_points <= CPU_HOST_BUDGET.
     """
     if backend not in BACKENDS:
         raise ValueError(f"metrics_backend {backend!r}; choose from {BACKENDS}")
     platform = jax.default_backend() if platform is None else platform
     out = {}
     for name in metrics_lib.METRIC_NAMES:
-        if backend == "auto":
-            out[name] = "host" if (name == "dci" and platform == "cpu") else "device"
+        if backend == "auto" and platform == "cpu":
+            work = int(num_models) * int(num_points)
+            out[name] = "host" if work <= CPU_HOST_BUDGET[name] else "device"
+        elif backend == "auto":
+            out[name] = "device"
         else:
             out[name] = backend
     return out
@@ -153,9 +186,12 @@ def disentanglement(
     """
     sizes = tuple(int(n) for n in sizes)
     names = tuple(metrics_lib.METRIC_NAMES if names is None else names)
-    plan = {n: b for n, b in resolve_backend(backend).items() if n in names}
-    if all(v == "host" for v in plan.values()):
+    if backend == "host":  # the reference: the encoder on each metric's sampled rows
         return host_suite(encode_fn, params, joints, sizes, key, overrides, names), None
+    num_models = jax.tree.leaves(params)[0].shape[0]
+    num_points = {**metrics_lib.DEFAULTS, **overrides}["num_train"]
+    plan = resolve_backend(backend, num_models, num_points)
+    plan = {n: b for n, b in plan.items() if n in names}
     t0 = time.time()
     codes = jax.block_until_ready(codes_lib.grid_codes(encode_fn, params, joints, batch))
     logging.info(
@@ -167,7 +203,7 @@ def disentanglement(
     dev = tuple(n for n in DEVICE_ORDER if plan.get(_HOST_OF.get(n, n)) == "device")
     rows = device_suite_rows(codes, sizes, key, overrides, dev)
     host_names = tuple(n for n in names if plan[n] == "host")
-    if host_names:  # the host learner on the same grid codes
+    if host_names:  # the host algorithms on the same grid codes
         host_codes = np.asarray(codes)
         for m, row in enumerate(rows):
             rep = metric_utils.grid_representation(host_codes[m], sizes)

@@ -75,12 +75,32 @@ def setup():
 
 
 def test_resolve_backend():
-    assert eval_metrics.resolve_backend("auto", "cpu")["dci"] == "host"
-    assert eval_metrics.resolve_backend("auto", "cpu")["mig"] == "device"
-    assert set(eval_metrics.resolve_backend("auto", "gpu").values()) == {"device"}
-    assert set(eval_metrics.resolve_backend("host", "gpu").values()) == {"host"}
+    def plan(backend, m, n, platform):
+        return eval_metrics.resolve_backend(backend, m, n, platform)
+
+    # A CPU, many models: the device suite, DCI on the host trees.
+    many = plan("auto", 60, 10000, "cpu")
+    assert many["dci"] == "host"
+    assert {v for k, v in many.items() if k != "dci"} == {"device"}
+    # A CPU, a few models (configs/tiny.py: 3 x 1,000 points; quick.py: 2 x 2,000): all
+    # on the host; one model at full size: beta-VAE, FactorVAE and SAP stay there too.
+    assert set(plan("auto", 3, 1000, "cpu").values()) == {"host"}
+    assert set(plan("auto", 2, 2000, "cpu").values()) == {"host"}
+    assert set(plan("auto", 1, 10000, "cpu").values()) == {"host"}
+    mid = plan("auto", 8, 10000, "cpu")  # 80,000 model-points: SAP's budget, no other's
+    assert mid["sap"] == "host" and mid["dci"] == "host" and mid["mig"] == "device"
+    # The boundary is M x N <= budget, in either factor.
+    for name, budget in eval_metrics.CPU_HOST_BUDGET.items():
+        if math.isfinite(budget):
+            assert plan("auto", 1, budget, "cpu")[name] == "host"
+            assert plan("auto", 1, budget + 1, "cpu")[name] == "device"
+            assert plan("auto", budget // 1000 + 1, 1000, "cpu")[name] == "device"
+    # An accelerator: always the device, for any M; explicit choices are kept.
+    assert set(plan("auto", 1, 1000, "gpu").values()) == {"device"}
+    assert set(plan("host", 60, 10000, "gpu").values()) == {"host"}
+    assert set(plan("device", 1, 1000, "cpu").values()) == {"device"}
     with pytest.raises(ValueError, match="metrics_backend"):
-        eval_metrics.resolve_backend("tpu-ish")
+        eval_metrics.resolve_backend("tpu-ish", 1, 1000)
 
 
 def test_bad_backend_and_figure_models_are_config_errors(setup):
@@ -96,10 +116,18 @@ def test_bad_backend_and_figure_models_are_config_errors(setup):
             evaluate.evaluate_models(c, _enc, _dec, params, MODELS, dataset, test_idx)
 
 
-def test_device_and_host_backends_agree(setup):
-    # The information metrics and FactorVAE on the device, DCI on the host trees over the
-    # grid codes ("auto" on a CPU), against the per-model host suite: the same points.
+@pytest.mark.parametrize("budget", [0, None])
+def test_device_and_host_backends_agree(setup, monkeypatch, budget):
+    # "auto" on a CPU against the per-model host suite, on the same points. Budget 0 (as
+    # for many models): MIG, modularity, FactorVAE on the device, DCI on the host trees
+    # over the grid codes. The real budgets (3 models x 300 points): every metric on the
+    # host algorithms over the grid codes.
     config, _, dataset, _, params = setup
+    if budget is not None:
+        zero = {k: (v if k == "dci" else budget) for k, v in eval_metrics.CPU_HOST_BUDGET.items()}
+        monkeypatch.setattr(eval_metrics, "CPU_HOST_BUDGET", zero)
+    want = "device" if budget == 0 else "host"
+    assert eval_metrics.resolve_backend("auto", 3, SMALL["num_train"])["mig"] == want
     sizes = factor_grid.factor_sizes(config.data)
     key = jax.random.key(3)
     over = {**SMALL, "num_variance_estimate": 300}
