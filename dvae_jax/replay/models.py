@@ -191,6 +191,17 @@ def evaluation_replayer(config, ctx) -> Replayer:
     return ctx.replayer
 
 
+@functools.partial(jax.jit, static_argnames="robot")
+def _executed_path_scores(tip, ref_tip, task_joints, robot):
+    """ISO 9283 of the executed and of the FK'd replayed joints against commanded = FK of
+    the tasks' joints: tip, ref_tip [M, K, n, T, 3] m, task_joints [K, T, J] normalised
+    -> two ``iso9283.PathScores`` of [M, K] (one compile, not one per array op)."""
+    from dvae_jax.metrics import iso9283
+
+    commanded = data.joints_to_paths(task_joints, robot)[None]
+    return iso9283.path_scores(tip, commanded), iso9283.path_scores(ref_tip, commanded)
+
+
 def iso_executed(config, ctx) -> dict:
     """ISO 9283 with attained = the MJX-executed pen tip of each of the n decodings.
 
@@ -218,8 +229,6 @@ def iso_executed(config, ctx) -> dict:
       decodings, m), ``num_ok`` (decodings the replay found feasible); and ``positions``
       [K] of the tasks in ``ctx.iso_idx``.
     """
-    from dvae_jax.metrics import iso9283
-
     ev = config.eval
     n = int(ev.num_decodings)
     rows = dec_lib.select_tasks(ctx.iso_idx, ev.iso_executed_tasks, jax.random.fold_in(ctx.key, 4))
@@ -238,9 +247,12 @@ def iso_executed(config, ctx) -> dict:
     rp = evaluation_replayer(config, ctx)
     logging.info("ISO 9283 executed: replaying %d x %d x %d decodings", num_models, k, n)
     res = replay_tasks(rp, q.reshape(-1, t, j), int(config.replay.chunk_size), return_paths=True)
-    commanded = data.joints_to_paths(ctx.dataset.joints[jnp.asarray(rows)], ctx.robot)[None]
-    exe = iso9283.path_scores(jnp.asarray(res["tip"]).reshape(num_models, k, n, t, 3), commanded)
-    fk = iso9283.path_scores(jnp.asarray(res["ref_tip"]).reshape(num_models, k, n, t, 3), commanded)
+    exe, fk = _executed_path_scores(
+        res["tip"].reshape(num_models, k, n, t, 3),
+        res["ref_tip"].reshape(num_models, k, n, t, 3),
+        ctx.dataset.joints[jnp.asarray(rows)],
+        ctx.robot,
+    )
     per = {f: res[f].reshape(num_models, k, n) for f in ("max_error", "mean_error", "ok")}
     return {
         "accuracy": np.asarray(exe.accuracy),

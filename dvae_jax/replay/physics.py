@@ -150,7 +150,8 @@ def build_replayer(cfg, robot: robot_lib.Scara = _PAPER_ROBOT) -> Replayer:
     kp, kv = m.actuator_gainprm[:, 0], -m.actuator_biasprm[:, 2]
     lead = (kv + m.dof_damping[dof]) / kp if cfg.velocity_lead else np.zeros(m.nu)
     # Resting pose for sanitised tasks: the canvas centre, mid-way in every joint's range.
-    q_rest, _ = robot_lib.ik(jnp.array([0.6, 0.0, -0.1]), 0.0, robot)
+    # (Jitted: one compile instead of one per array op of the IK.)
+    q_rest, _ = jax.jit(robot_lib.ik, static_argnums=2)(jnp.array([0.6, 0.0, -0.1]), 0.0, robot)
     f32 = jnp.float32
     params = ReplayParams(
         lead=jnp.asarray(lead, f32),
