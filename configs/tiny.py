@@ -4,6 +4,12 @@
 
 24 train tasks / batch 8 = 3 steps per epoch; chunks of 2 steps, so chunks cross epoch
 boundaries and a 3-epoch run ends on a partial chunk (both paths are tested).
+
+Measured 2026-12-18 on the shared 2-core CPU (jax 0.10.2): training a few seconds; the
+evaluation (every stage, on small samples) ~30 s in a first run on this machine, of which
+~10 s are the MJX replay's trace and compile for the executed ISO, and ~15-19 s once
+JAX's compilation cache (``config.compilation_cache_dir``) holds its programs
+(experiments/results/evaluate_cpu.md).
 """
 
 from configs import default
@@ -28,4 +34,11 @@ def get_config():
     config.checkpoint_every_chunks = 1
     config.mig_every_epochs = 1
     config.mig_num_samples = 32  # all tasks
+    # A smoke evaluation: every stage runs, on small samples. The metric suite on 500 /
+    # 250 points (the grid has 32 tasks), the executed ISO on 2 tasks x 100 decodings,
+    # Figures 7-9 and the task-space figure for model 0 only.
+    config.eval.metric_num_train = 500
+    config.eval.metric_num_test = 250
+    config.eval.iso_executed_tasks = 2
+    config.eval.figure_models = (0,)
     return config

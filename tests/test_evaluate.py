@@ -263,6 +263,7 @@ def test_tiny_training_run_end_to_end(tmp_path):
     config.eval.replay = True
     config.eval.metric_num_train = 200
     config.eval.metric_num_test = 100
+    config.eval.figure_models = ()  # the default: the first seed of each beta (3 models)
     train.train(config, str(tmp_path))
     rep = evaluate.evaluate_workdir(config, str(tmp_path))
     loaded = json.load(open(tmp_path / "report.json"))

@@ -42,6 +42,7 @@ def _config():
     c.eval.traversal_steps = 3
     c.eval.disentanglement = False
     c.eval.figures = False
+    c.eval.figure_models = ()  # the default, one per beta: the replay draws every model
     return c
 
 
