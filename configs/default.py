@@ -118,6 +118,12 @@ def get_config() -> ml_collections.ConfigDict:
     config.coordinator_address = ""  # "host:port" of process 0
     config.num_processes = 0
     config.process_id = -1
+    # JAX's persistent compilation cache (``python -m dvae_jax.main`` only; modes.py): every
+    # compiled program is kept here and loaded by later runs on this machine instead of
+    # compiled again (a few MB per config; delete the folder to clear it); "" = off (JAX's
+    # own JAX_COMPILATION_CACHE_DIR then applies). configs/tiny.py's evaluation: ~32 s in
+    # a first run, ~15 s once cached (experiments/results/evaluate_cpu.md).
+    config.compilation_cache_dir = "~/.cache/dvae_jax/jax"
 
     # --- evaluation (DESIGN 6) ----------------------------------------------------------
     config.eval = ml_collections.ConfigDict()

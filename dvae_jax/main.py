@@ -42,6 +42,7 @@ def run(config, workdir: str, mode: str) -> None:
     """Dispatches one mode; imports the modes lazily so that ``--help`` stays fast."""
     from dvae_jax import modes
 
+    modes.use_compilation_cache(config.compilation_cache_dir)
     modes.run(config, workdir, mode)
 
 

@@ -142,6 +142,21 @@ def replay(config, workdir: str) -> dict:
     return replay_report.run_replay_mode(config, workdir)
 
 
+def use_compilation_cache(path: str) -> None:
+    """Turns on JAX's persistent compilation cache in ``path`` (``~`` expanded): every
+    compile is written there and a later process on this machine loads it instead of
+    compiling. ``""`` changes nothing. (No size limit: JAX's limit needs ``filelock``.)"""
+    if not path:
+        return
+    from jax.experimental.compilation_cache import compilation_cache
+
+    jax.config.update("jax_compilation_cache_dir", os.path.expanduser(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    # JAX decides at its first compile whether a cache is used; an import may have
+    # compiled already.
+    compilation_cache.reset_cache()
+
+
 def run(config, workdir: str, mode: str):
     """Runs the mode named ``mode`` (one of :data:`MODES`)."""
     by_name = {"train": train, "evaluate": evaluate, "dataset": dataset, "replay": replay}

@@ -18,9 +18,12 @@ from configs import tiny
 from dvae_jax import checkpoint, model_grid, train_state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = "--config=configs/tiny.py"
 
 
 def _cli(*args, debug=False):
+    if TINY in args:  # the tests leave the user's compilation cache alone
+        args = (*args, "--config.compilation_cache_dir=")
     env = {**os.environ, "PYTHONPATH": ROOT, "JAX_PLATFORMS": "cpu"}
     env.pop("DVAE_DEBUG", None)
     if debug:
@@ -37,9 +40,6 @@ def _assert_clean(rc, errors, stderr, code, *phrases):
     for p in phrases:
         assert p in errors[0], errors[0]
     assert "Traceback" not in stderr
-
-
-TINY = "--config=configs/tiny.py"
 
 
 @pytest.mark.parametrize(

@@ -130,3 +130,25 @@ def test_the_reference_task_is_the_grid_centre_on_any_grid():
     np.testing.assert_array_equal(got[:, 0], np.arange(4))
     np.testing.assert_array_equal(got[:, 1:], np.tile(ref[1:], (4, 1)))
     np.testing.assert_array_equal(shape_ids, np.arange(4))
+
+
+def test_the_compilation_cache_is_written_and_can_be_off(tmp_path):
+    import jax
+    import jax.numpy as jnp
+    from jax.experimental.compilation_cache import compilation_cache
+
+    assert default.get_config().compilation_cache_dir == "~/.cache/dvae_jax/jax"
+    before = (
+        jax.config.jax_compilation_cache_dir,
+        jax.config.jax_persistent_cache_min_compile_time_secs,
+    )
+    modes.use_compilation_cache("")  # off: JAX's settings untouched
+    assert before[0] == jax.config.jax_compilation_cache_dir
+    try:
+        modes.use_compilation_cache(str(tmp_path / "xla"))
+        jax.jit(lambda x: x * 3.0 + 1.0)(jnp.arange(7.0)).block_until_ready()
+        assert os.listdir(tmp_path / "xla")  # even a tiny compile is kept
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before[0])
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", before[1])
+        compilation_cache.reset_cache()
