@@ -121,8 +121,8 @@ def get_config() -> ml_collections.ConfigDict:
     # JAX's persistent compilation cache (``python -m dvae_jax.main`` only; modes.py): every
     # compiled program is kept here and loaded by later runs on this machine instead of
     # compiled again (a few MB per config; delete the folder to clear it); "" = off (JAX's
-    # own JAX_COMPILATION_CACHE_DIR then applies). configs/tiny.py's evaluation: ~32 s in
-    # a first run, ~15 s once cached (experiments/results/evaluate_cpu.md).
+    # own JAX_COMPILATION_CACHE_DIR then applies). configs/tiny.py's evaluation: 29-32 s
+    # in a first run, 15-20 s in the next (experiments/results/evaluate_cpu.md).
     config.compilation_cache_dir = "~/.cache/dvae_jax/jax"
 
     # --- evaluation (DESIGN 6) ----------------------------------------------------------

@@ -6,10 +6,12 @@ The paper's network on a reduced grid (4 shapes x 3 scales x 10 orientations x 1
 positions = 30,720 tasks of 64 waypoints), beta in (1, 10) x 1 seed, 10 epochs, and an
 evaluation on smaller metric samples.
 
-Measured 2026-12-18 on the shared 2-core CPU (jax 0.10.2, load average 3.0-6.8 from
-other jobs): 7 min 47 s in all, training with startup 4 min 4 s, evaluation 3 min 42 s
-(experiments/results/quick_cpu/). Expected result: training MSE ~5e-5 (beta 1) and ~6e-5
-(beta 10) in normalised joint units, KL ~35 and ~14 nats.
+Measured 2026-12-18 on the shared 2-core CPU (jax 0.10.2, load average 0.0-1.4): 2 min
+47 s in all, training with startup 1 min 35 s, evaluation 71 s
+(experiments/results/evaluate_cpu.md); earlier, at load 3.0-6.8 from other jobs and
+before issue 16's evaluation changes, 7 min 47 s (experiments/results/quick_cpu/).
+Expected result: training MSE ~5e-5 (beta 1) and ~6e-5 (beta 10) in normalised joint
+units, KL ~35 and ~14 nats.
 """
 
 from configs import default

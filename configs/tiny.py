@@ -5,11 +5,11 @@
 24 train tasks / batch 8 = 3 steps per epoch; chunks of 2 steps, so chunks cross epoch
 boundaries and a 3-epoch run ends on a partial chunk (both paths are tested).
 
-Measured 2026-12-18 on the shared 2-core CPU (jax 0.10.2): training a few seconds; the
-evaluation (every stage, on small samples) ~30 s in a first run on this machine, of which
-~10 s are the MJX replay's trace and compile for the executed ISO, and ~15-19 s once
-JAX's compilation cache (``config.compilation_cache_dir``) holds its programs
-(experiments/results/evaluate_cpu.md).
+Measured 2026-12-18 on the shared 2-core CPU (jax 0.10.2, load 0.6-1.3): 43-47 s in all,
+startup and training ~14 s; the evaluation (every stage, on small samples) 29-32 s in a
+first run, ~10 s of it the MJX replay's trace and compile for the executed ISO, and
+18.5-20 s in the next run, once JAX's compilation cache (``config.compilation_cache_dir``)
+holds its programs (experiments/results/evaluate_cpu.md).
 """
 
 from configs import default
