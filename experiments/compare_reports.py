@@ -63,7 +63,8 @@ def compare(before: dict, after: dict, labels=("before", "after")) -> str:
         sb = _scalars(rows_b) if rows_b else {}
         common = [k for k in sa if k in sb]
         if common:
-            lines += [f"| metric | {labels[0]} | {labels[1]} | abs(Δ) / std |", "|---|---:|---:|---:|"]
+            head = f"| metric | {labels[0]} | {labels[1]} | abs(Δ) / std |"
+            lines += [head, "|---|---:|---:|---:|"]
             for k in common:
                 mb, db, tb = _fmt(sb[k], k)
                 ma, da, ta = _fmt(sa[k], k)

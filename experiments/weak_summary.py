@@ -9,7 +9,8 @@ its seeds; ``experiments/weak_study.sh`` writes them). Per family the mean and t
 over seeds (ddof = 1; 0 for one seed) of MIG, path accuracy AT and repeatability RT
 (ISO 9283 on the decoded joints, and on the MJX-executed pen tip where the report has
 it), DCI disentanglement, the per-factor MIG terms ``mig_gap_k`` and the best code
-pair's share of each factor's entropy ``pair_share_k`` (metrics/suite.py). Writes
+pair's share of each factor's entropy ``pair_share_k`` (metrics/suite.py), and where the
+reports have them the task-space scores (:data:`TASK_KEYS`). Writes
 ``<out>/weak.json`` (report units: metres) and ``<out>/weak.md`` (millimetres), and
 prints the table.
 """
@@ -35,6 +36,16 @@ PER_MODEL_KEYS = (
     *(f"pair_share_{k}" for k in range(len(FACTORS))),
 )
 OPTIONAL_KEYS = ("accuracy_executed_m", "repeatability_executed_m")
+# The task-space view (issue 20; evaluate.py writes them for every model): the traversal
+# score in [0, 1], the median leakage of a code into the factors it does not control
+# (mm of position, degrees of orientation), and orientation's best code-pair ring score.
+TASK_KEYS = (
+    ("task_score", "task score", 1.0),
+    ("task_median_leakage_mm", "median leakage (mm)", 1.0),
+    ("task_median_leakage_deg", "median leakage (deg)", 1.0),
+    ("orientation_ring_score", "orientation ring score", 1.0),
+    ("mig_gap_2", "orientation MIG term", 1.0),
+)
 
 
 def _stats(values: list[float]) -> tuple[float, float]:
@@ -58,7 +69,7 @@ def family_stats(report: dict) -> dict:
         "mean": {},
         "std": {},
     }
-    for key in PER_MODEL_KEYS + OPTIONAL_KEYS:
+    for key in dict.fromkeys(PER_MODEL_KEYS + OPTIONAL_KEYS + tuple(k for k, _, _ in TASK_KEYS)):
         if any(key in m for m in models):
             out["mean"][key], out["std"][key] = _stats([m.get(key) for m in models])
     return out
@@ -93,6 +104,18 @@ def markdown(families: dict) -> str:
         swept = f"{fam['sweep']}={fam['value']:g}"
         cells = [name, fam["objective"], swept, str(fam["num_seeds"])]
         lines.append("| " + " | ".join(cells + [_cell(fam, k, s) for k, _, s in main]) + " |")
+    task_only = [k for k, _, _ in TASK_KEYS if k not in PER_MODEL_KEYS]
+    if any(k in fam["mean"] for fam in families.values() for k in task_only):
+        lines += [
+            "",
+            "## In task space",
+            "",
+            "| family | " + " | ".join(h for _, h, _ in TASK_KEYS) + " |",
+            "|---|" + "---:|" * len(TASK_KEYS),
+        ]
+        for name, fam in families.items():
+            cells = [_cell(fam, k, s) for k, _, s in TASK_KEYS]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
     for prefix, title in (("mig_gap", "MIG term"), ("pair_share", "Best code pair's share")):
         lines += [
             "",

@@ -227,6 +227,26 @@ def test_weak_summary_means_and_stds_over_seeds(tmp_path):
     md = (out / "weak.md").read_text()
     mm = f"{values['vae'][:, keys.index('accuracy_m')].mean() * 1000:.3g}"
     assert "ada_gvae_k1" in md and mm in md
+    assert "In task space" not in md  # these reports have no task-space keys
+
+
+def test_weak_summary_task_space_table(tmp_path):
+    rows = [
+        {
+            **dict.fromkeys(weak_summary.PER_MODEL_KEYS, 0.1),
+            "task_score": s,
+            "orientation_ring_score": r,
+        }
+        for s, r in ((0.2, 0.9), (0.4, 0.7))
+    ]
+    _fake_report(tmp_path / "vae", "beta_vae", rows)
+    summary = weak_summary.summarize([("vae", str(tmp_path / "vae"))], str(tmp_path / "out"))
+    fam = summary["families"]["vae"]
+    np.testing.assert_allclose(fam["mean"]["task_score"], 0.3, rtol=1e-12)
+    np.testing.assert_allclose(fam["std"]["orientation_ring_score"], np.std([0.9, 0.7], ddof=1))
+    md = (tmp_path / "out" / "weak.md").read_text()
+    assert "In task space" in md and "0.3 ± 0.14" in md and "0.8 ± 0.14" in md
+    assert "median leakage (mm)" in md and "—" in md  # a key these reports lack
 
 
 @pytest.mark.slow
