@@ -100,6 +100,22 @@ def test_small_noise_keeps_the_shape():
     assert float(jnp.median(est.residual)) == pytest.approx(0.3 * math.sqrt(2), rel=0.15)
 
 
+def test_blurred_shape_reads_as_a_smaller_circle():
+    """The mean of the four outlines (what a decoder that carries no shape code draws, as
+    the quick-scale models do: experiments/task_readback.py) is read as the circle, at the
+    least-squares scale of that fit, computed here in NumPy from the module's formula."""
+    o = np.asarray(GRID.outlines(), np.float64)[:, :-1]  # [S, T-1, 2], no closing point
+    for scale in (0.5, 1.0):
+        path = scale * np.asarray(GRID.outlines()).mean(axis=0) + np.array([12.0, -7.0])
+        est, _ = _estimate(jnp.asarray(path)[None])
+        assert int(est.shape[0]) == 0  # the circle
+        q = path[:-1] - path[:-1].mean(axis=0)
+        r = o[0] - o[0].mean(axis=0)
+        w = np.sum((r[:, 0] - 1j * r[:, 1]) * (q[:, 0] + 1j * q[:, 1])) / np.sum(r * r)
+        np.testing.assert_allclose(float(est.scale[0]), abs(w), rtol=1e-5)
+        assert abs(w) < 0.85 * scale  # the blur reads about a fifth smaller
+
+
 # --- exact decoders ---------------------------------------------------------------------
 # Codes map affinely to factor values, z = (shape, scale, orientation, pos_x, pos_y) code:
 # shape = round(1.5 + 0.6 z0), scale = 0.75 + 0.1 z1, orientation = 72 z2 deg,
