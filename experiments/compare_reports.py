@@ -19,6 +19,8 @@ import math
 import numpy as np
 from absl import app, flags
 
+from dvae_jax import model_grid
+
 _BEFORE = flags.DEFINE_string("before", None, "The earlier report.json.")
 _AFTER = flags.DEFINE_string("after", None, "The later report.json.")
 _LABELS = flags.DEFINE_list("labels", ["before", "after"], "Column labels for the two.")
@@ -32,11 +34,10 @@ def _is_length(key: str) -> bool:
 
 
 def _groups(report: dict) -> dict[str, list[dict]]:
-    """Swept value (as text) -> that value's per-model rows, in the report's order."""
+    """Swept value (``"β=5"``) -> that value's per-model rows, in the report's order."""
     out: dict[str, list[dict]] = {}
     for row in report["models"]:
-        sweep = row.get("sweep", "beta")
-        out.setdefault(f"{sweep} = {row.get(sweep, '?'):g}", []).append(row)
+        out.setdefault(model_grid.sweep_text(*model_grid.sweep_of(row)), []).append(row)
     return out
 
 

@@ -34,11 +34,6 @@ UNITS = ("shape (misread fraction)", "scale (%)", "orientation (deg)", "pos_x (m
 EXTRA = ("read as the first shape (fraction)",)
 
 
-def _model(params, m: int):
-    """Model m's parameters out of the stacked [M, ...] tree."""
-    return jax.tree.map(lambda a: a[m], params)
-
-
 def readback_errors(config, workdir: str, num_tasks: int):
     """-> (models table, rms [M, K + 1] in UNITS and then EXTRA, spans [K])."""
     robot = robot_lib.Scara.from_config(config.robot)
@@ -58,18 +53,19 @@ def readback_errors(config, workdir: str, num_tasks: int):
     truth = factors(x)  # [N, K]
 
     @jax.jit
-    def one(p):
-        d = factors(dec_lib.decode_mean(encode_fn, decode_fn, p, x)) - truth
+    def one(params, m):
+        p = jax.tree.map(lambda a: a[m], params)  # inside the jit: no per-leaf ops
+        read = factors(dec_lib.decode_mean(encode_fn, decode_fn, p, x))
+        d = read - truth
         d = d.at[:, task_space.K_ORIENT].set(jnp.mod(d[:, task_space.K_ORIENT] + 180, 360) - 180)
         d = d.at[:, task_space.K_SCALE].multiply(100.0)
         misread = (d[:, task_space.K_SHAPE] != 0).mean()
-        est_shape = factors(dec_lib.decode_mean(encode_fn, decode_fn, p, x))[:, 0]
-        circle = (est_shape == 0).mean()  # read as the first shape of config.data.shapes
+        circle = (read[:, task_space.K_SHAPE] == 0).mean()  # the first of config.data.shapes
         rms = jnp.sqrt((d**2).mean(axis=0))
         return jnp.append(rms.at[task_space.K_SHAPE].set(misread), circle)
 
-    # One model's parameters at a time (the jitted read-back is traced once).
-    rms = np.stack([np.asarray(one(_model(params, m))) for m in range(len(table))])
+    # One model at a time, m traced: one compile for all of them.
+    rms = np.stack([np.asarray(one(params, m)) for m in range(len(table))])
     spans = task_space.factor_spans(config.data)
     spans[task_space.K_SHAPE] = 1.0  # the misread fraction is already in [0, 1]
     return table, rms, spans

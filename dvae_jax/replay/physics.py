@@ -56,6 +56,9 @@ from dvae_jax.errors import ConfigError
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]  # dvae_jax/replay/physics.py
 SITE = "pen_tip"
 _PAPER_ROBOT = robot_lib.Scara()
+# The IK of the resting pose, jitted once per process (one compile, not one per array op
+# of the IK, and not again for every replayer built).
+_ik = jax.jit(robot_lib.ik, static_argnums=2)
 
 
 @struct.dataclass
@@ -150,8 +153,7 @@ def build_replayer(cfg, robot: robot_lib.Scara = _PAPER_ROBOT) -> Replayer:
     kp, kv = m.actuator_gainprm[:, 0], -m.actuator_biasprm[:, 2]
     lead = (kv + m.dof_damping[dof]) / kp if cfg.velocity_lead else np.zeros(m.nu)
     # Resting pose for sanitised tasks: the canvas centre, mid-way in every joint's range.
-    # (Jitted: one compile instead of one per array op of the IK.)
-    q_rest, _ = jax.jit(robot_lib.ik, static_argnums=2)(jnp.array([0.6, 0.0, -0.1]), 0.0, robot)
+    q_rest, _ = _ik(jnp.array([0.6, 0.0, -0.1]), 0.0, robot)
     f32 = jnp.float32
     params = ReplayParams(
         lead=jnp.asarray(lead, f32),
