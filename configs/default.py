@@ -145,6 +145,7 @@ def get_config() -> ml_collections.ConfigDict:
     # of the whole grid; "auto" = device, except DCI on the host trees on a CPU.
     ev.metrics_backend = "auto"
     ev.task_space_tasks = 64  # test tasks of the task-space traversal metric; 0 = off
+    ev.ring_traversal_steps = 16  # angles once round the orientation ring (task space)
     ev.replay = False  # MJX-replay the decoded mean paths of the ISO tasks (replay/)
     # ISO 9283 also with attained = the MJX-executed pen tip (replay.models.iso_executed):
     # iso_executed_tasks ISO tasks x num_decodings decodings replayed per model.

@@ -103,6 +103,8 @@ def check_eval_config(ev, num_test: int) -> None:
         problems.append(f"metrics_backend {ev.metrics_backend!r}: choose auto, device or host")
     if ev.task_space_tasks < 0:
         problems.append(f"task_space_tasks = {ev.task_space_tasks} must be >= 0 (0 = off)")
+    if ev.ring_traversal_steps < 3:
+        problems.append(f"ring_traversal_steps = {ev.ring_traversal_steps} must be >= 3")
     if any(int(m) < 0 for m in ev.figure_models):
         problems.append(f"figure_models {tuple(ev.figure_models)}: model indices are >= 0")
     num_factors = len(factor_grid.FACTOR_NAMES)

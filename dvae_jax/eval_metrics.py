@@ -237,13 +237,18 @@ def cyclic_scores(encode_fn, params, joints, sizes, key, num_points, codes=None,
     return cyclic.summarize(out, factor_grid.FACTOR_NAMES[k])
 
 
-def task_space_metric(config, encode_fn, decode_fn, params, joints, rows, kl, robot):
+def task_space_metric(
+    config, encode_fn, decode_fn, params, joints, rows, kl, robot, ring_pair=None
+):
     """Task-space traversal metric of every model on the tasks ``rows``.
 
     Args:
       config: the run config (``eval.traversal_range``, ``traversal_steps``,
-        ``inactive_kl``, ``data``); rows: [N] dataset rows; kl: [M, L] mean KL per code
-        (nats; the ISO pass's, so active codes agree with Fig. 8); robot: a Scara.
+        ``ring_traversal_steps``, ``inactive_kl``, ``data``); rows: [N] dataset rows;
+        kl: [M, L] mean KL per code (nats; the ISO pass's, so active codes agree with
+        Fig. 8); robot: a Scara; ring_pair: optional [M, 2] int, each model's
+        orientation ring (``orientation_ring_pair`` of ``cyclic_scores``): the ring is
+        also traversed as one unit (``task_space``'s ``ring_*`` outputs).
 
     Returns:
       (``task_space.task_traversal_all_models`` output on the host, values [S]).
@@ -260,6 +265,8 @@ def task_space_metric(config, encode_fn, decode_fn, params, joints, rows, kl, ro
         robot,
         float(ev.inactive_kl),
         kl=jnp.asarray(kl, jnp.float32),
+        ring_pair=ring_pair,
+        ring_steps=int(ev.ring_traversal_steps),
     )
     return jax.device_get(result), values
 
@@ -278,8 +285,15 @@ def figure_task_curves(result, models: Sequence[int], num_tasks: int = 16) -> di
     the traversed tasks drawn (the medians of fewer lines), leaves [len(models), ...]."""
     pick = np.asarray(list(models), np.int64)
     keep = ("curves", "active", "kl", "controls", "purity")
+    keep += tuple(
+        k
+        for k in ("ring_curves", "ring_pair", "ring_controls", "ring_purity", "ring_valid")
+        if k in result
+    )
     out = {k: np.asarray(result[k])[pick] for k in keep}
     out["curves"] = out["curves"][:, :, :, :num_tasks]
+    if "ring_curves" in out:
+        out["ring_curves"] = out["ring_curves"][:, :, :num_tasks]
     return out
 
 

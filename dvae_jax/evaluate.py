@@ -197,8 +197,17 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
     if ev.task_space_tasks > 0:
         t0 = time.time()
         task_idx = dec_lib.select_tasks(test_idx, ev.task_space_tasks, jax.random.fold_in(key, 5))
+        pairs = [d.get("orientation_ring_pair") for d in dis]  # the cyclic score's
         task_result, task_values = eval_metrics.task_space_metric(
-            config, encode_fn, decode_fn, params, joints, task_idx, np.mean(iso["kl"], 1), robot
+            config,
+            encode_fn,
+            decode_fn,
+            params,
+            joints,
+            task_idx,
+            np.mean(iso["kl"], 1),
+            robot,
+            ring_pair=np.asarray(pairs, np.int32) if all(p is not None for p in pairs) else None,
         )
         task = eval_metrics.task_space_rows(task_result)
         logging.info("task-space traversals, %d models: %.2f s", num_models, time.time() - t0)
@@ -227,6 +236,10 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
             "task_space_tasks": 0 if task_result is None else len(task_idx),
         },
     }
+    note = report_lib.readback_note(models)
+    if note:
+        logging.warning("%s", note)
+        report["notes"] = [note]
     ctx = EvalContext(
         robot,
         dataset,

@@ -68,10 +68,44 @@ TASK_SPACE_ROWS = (
     ("task_score", "Task-space score (1 = each code moves one task factor)"),
     ("task_median_leakage_mm", "Task-space leakage, median over codes (mm)"),
     ("task_median_leakage_deg", "Task-space leakage, median over codes (deg)"),
+    ("task_readback_shape_misread", "Reconstructions read back as another shape (fraction)"),
+    ("task_readback_scale_pct", "Scale read back from the reconstructions, RMS error (%)"),
+    ("task_ring_score", "Task-space score, the orientation ring as one unit"),
+    ("task_ring_median_leakage_mm", "Task-space leakage with the ring as one unit (mm)"),
+    ("task_ring_orientation_deg", "Orientation turned once round the ring (deg)"),
+    ("task_ring_leakage_mm", "Position drift once round the ring (mm)"),
     ("orientation_ring_score", "Orientation ring score (best code pair's I / H)"),
     ("orientation_mig_term", "Orientation MIG term (same sample)"),
 )
 EXTRA_ROWS = EXTRA_ROWS + TASK_SPACE_ROWS
+# Above this read-back error (RMS / the factor's span; shape: the misread fraction) the
+# task-space scores describe the estimator's misreading more than the codes.
+READBACK_LIMIT = 0.1
+
+
+def readback_note(models) -> str | None:
+    """A report note naming the models whose reconstructions the task estimator misreads
+    (``task_readback_worst_span`` > READBACK_LIMIT), or None if there are none."""
+    bad = [
+        (i, m)
+        for i, m in enumerate(models)
+        if _is_number(m.get("task_readback_worst_span"))
+        and m["task_readback_worst_span"] > READBACK_LIMIT
+    ]
+    if not bad:
+        return None
+    i, worst = max(bad, key=lambda b: b[1]["task_readback_worst_span"])
+    return (
+        f"Task-space scores of {len(bad)} of {len(models)} models are unreliable: the task "
+        f"read back from their reconstructions is off by more than {READBACK_LIMIT:g} of a "
+        f"factor's span (worst, model {i}: {worst['task_readback_shape_misread']:.0%} read "
+        f"as another shape, scale off by {worst['task_readback_scale_pct']:.3g} % RMS, "
+        f"orientation {worst['task_readback_deg']:.3g} deg, position "
+        f"{worst['task_readback_mm']:.3g} mm). Their codes' changes of those factors mix "
+        "the misreading with what the codes do (docs/task_space.md, read-back check)."
+    )
+
+
 # Per-model table columns: key, header, and the key of its spread over tasks (or None).
 # Labels give the unit of the key (SI, as in report.json); the Markdown shows every
 # length in mm (:func:`display`).

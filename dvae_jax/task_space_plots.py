@@ -5,7 +5,9 @@ physical units). Drawn with matplotlib's object API (``plots.new_figure``, Agg c
 Each panel shows every traversed task as a thin line and their median as a bold one;
 orientation is unwrapped along the traversal per task (period 360 deg), so a code that
 turns the shape by a full circle draws a line, not a saw-tooth. The panel of the factor
-a code controls (``task_space``: largest normalised change) is tinted.
+a code controls (``task_space``: largest normalised change) is tinted. With the
+orientation ring traversed as one unit, a last row draws it against the angle round the
+ring (0-360 deg, the loop closed).
 """
 
 from __future__ import annotations
@@ -37,6 +39,19 @@ def _display(curves):
     return out
 
 
+def _ring_row(ring):
+    """The ring's row: (x [S_r + 1] deg, curves [S_r + 1, N, K] closed, controls, label)."""
+    curves = np.asarray(ring["curves"])
+    steps = curves.shape[0]
+    x = 360.0 * np.arange(steps + 1) / steps
+    closed = np.concatenate([curves, curves[:1]], axis=0)
+    i, j = (int(v) for v in ring["pair"])
+    c = int(ring["controls"])
+    what = factor_grid.FACTOR_NAMES[c] if c >= 0 else "nothing"
+    label = f"ring z{i}, z{j}\n→ {what} (purity {float(ring['purity']):.2f})"
+    return x, closed, c, label, "angle round the ring (deg)"
+
+
 def task_traversal_figure(
     curves,
     values,
@@ -45,6 +60,7 @@ def task_traversal_figure(
     controls,
     purity,
     *,
+    ring=None,
     shape_names=None,
     max_tasks: int = 16,
     title: str = "",
@@ -55,24 +71,34 @@ def task_traversal_figure(
       curves: [L, S, N, K] estimated factors (``task_space`` curves: shape index, scale,
         deg, mm, mm); values: [S] code values; active: [L] bool; kl: [L] nats;
       controls: [L] int factor index (-1 none); purity: [L] in [0, 1].
+      ring: optional dict of the orientation ring (``task_space``'s ring outputs of one
+        model): ``curves`` [S_r, N, K], ``pair`` [2], ``controls``, ``purity``, ``valid``;
+        drawn as a last row against the angle round the ring when valid.
       shape_names: optional S names for the shape axis ticks.
       max_tasks: thin lines drawn per panel (the median uses every task).
     """
     curves, values = np.asarray(curves), np.asarray(values, np.float64)
-    rows = [int(l) for l in np.flatnonzero(np.asarray(active))]
+    rows = []
+    for l in np.flatnonzero(np.asarray(active)):
+        c = int(controls[l])
+        what = factor_grid.FACTOR_NAMES[c] if c >= 0 else "nothing"
+        label = f"z{l}  KL {float(kl[l]):.2g}\n→ {what} (purity {float(purity[l]):.2f})"
+        rows.append((values, curves[l], c, label, "code value"))
+    if ring is not None and bool(ring["valid"]):
+        rows.append(_ring_row(ring))
     num_factors = curves.shape[-1]
     fig, axes = plots.new_figure(max(len(rows), 1), num_factors, panel_inches=2.2)
     if not rows:
         for ax in axes[0]:
             ax.set_axis_off()
         axes[0, 0].text(0.0, 0.5, "no active code", transform=axes[0, 0].transAxes)
-    for r, l in enumerate(rows):
-        drawn = _display(curves[l])
+    for r, (x, row_curves, c, label, x_label) in enumerate(rows):
+        drawn = _display(row_curves)
         for k in range(num_factors):
             ax = axes[r, k]
-            ax.plot(values, drawn[:, :max_tasks, k], color=_TASK_COLOR, lw=0.6, alpha=0.7)
-            ax.plot(values, np.median(drawn[:, :, k], axis=1), color=_MEDIAN_COLOR, lw=1.8)
-            if int(controls[l]) == k:
+            ax.plot(x, drawn[:, :max_tasks, k], color=_TASK_COLOR, lw=0.6, alpha=0.7)
+            ax.plot(x, np.median(drawn[:, :, k], axis=1), color=_MEDIAN_COLOR, lw=1.8)
+            if c == k:
                 ax.set_facecolor(_CONTROLLED_FACE)
             if k == task_space.K_SHAPE and shape_names is not None:
                 ax.set_yticks(range(len(shape_names)), shape_names, fontsize=6)
@@ -81,13 +107,9 @@ def task_traversal_figure(
             ax.tick_params(labelsize=6)
             if r == 0:
                 ax.set_title(_LABELS[k], fontsize=8)
-            if r == len(rows) - 1:
-                ax.set_xlabel("code value", fontsize=7)
-        c = int(controls[l])
-        what = factor_grid.FACTOR_NAMES[c] if c >= 0 else "nothing"
-        axes[r, 0].set_ylabel(
-            f"z{l}  KL {float(kl[l]):.2g}\n→ {what} (purity {float(purity[l]):.2f})", fontsize=7
-        )
+            if r == len(rows) - 1 or x_label != rows[r + 1][4]:
+                ax.set_xlabel(x_label, fontsize=7)
+        axes[r, 0].set_ylabel(label, fontsize=7)
     fig.suptitle(f"Traversals read back in task space {title}".strip(), fontsize=9)
     return fig
 
@@ -112,9 +134,23 @@ def write_task_traversal_figures(result, values, out_dir, tags, titles=None, sha
             np.asarray(result["kl"][m]),
             np.asarray(result["controls"][m]),
             np.asarray(result["purity"][m]),
+            ring=_ring_of(result, m),
             shape_names=shape_names,
             title="" if titles is None else titles[m],
         )
         path = os.path.join(out_dir, f"fig_task_traversal_{tag}.png")
         written.append(plots.save_figure(fig, path))
     return written
+
+
+def _ring_of(result, m):
+    """Model m's ring dict for ``task_traversal_figure`` (None without ring outputs)."""
+    if "ring_curves" not in result:
+        return None
+    return {
+        "curves": np.asarray(result["ring_curves"][m]),
+        "pair": np.asarray(result["ring_pair"][m]),
+        "controls": int(np.asarray(result["ring_controls"][m])[-1]),
+        "purity": float(np.asarray(result["ring_purity"][m])[-1]),
+        "valid": bool(np.asarray(result["ring_valid"][m])),
+    }

@@ -5,15 +5,16 @@
 
 For ``--num_tasks`` seeded test tasks and every trained model of ``workdir``: the task
 factors estimated (``task_estimator``) from the decoded mean x̂ = decode(μ(x)) against
-those estimated from the task's own joints (which equal the true factors to rounding,
-tests/test_task_space.py). Per model and factor: the RMS difference in the units of the
-task-space traversal metric (shape: the fraction of tasks read as another shape; scale
-%, orientation degrees on the circle, position mm), and that RMS over the factor's grid
-span (``task_space.factor_spans``). A traversal step is scored against this span, so a
-read-back error that is a large fraction of it shows up in every code's change of that
-factor; and the fraction of tasks whose reconstruction is read as the first shape of
-``config.data.shapes`` (the circle). Prints a markdown table (mean ± std over each swept
-value's seeds).
+those estimated from the task's own joints, which equal the true factors to rounding
+(tests/test_task_space.py); ``task_space.readback_errors``, the check every evaluation
+reports on its task-space tasks as ``task_readback_*``. Per model and factor: the RMS
+difference in the units of the task-space traversal metric (shape: the fraction of
+tasks read as another shape; scale %, orientation degrees on the circle, position mm),
+and that RMS over the factor's grid span (``task_space.factor_spans``). A traversal
+step is scored against this span, so a read-back error that is a large fraction of it
+shows up in every code's change of that factor; and the fraction of tasks whose
+reconstruction is read as the first shape of ``config.data.shapes`` (the circle).
+Prints a markdown table (mean ± std over each swept value's seeds).
 """
 
 import jax
@@ -56,13 +57,8 @@ def readback_errors(config, workdir: str, num_tasks: int):
     def one(params, m):
         p = jax.tree.map(lambda a: a[m], params)  # inside the jit: no per-leaf ops
         read = factors(dec_lib.decode_mean(encode_fn, decode_fn, p, x))
-        d = read - truth
-        d = d.at[:, task_space.K_ORIENT].set(jnp.mod(d[:, task_space.K_ORIENT] + 180, 360) - 180)
-        d = d.at[:, task_space.K_SCALE].multiply(100.0)
-        misread = (d[:, task_space.K_SHAPE] != 0).mean()
         circle = (read[:, task_space.K_SHAPE] == 0).mean()  # the first of config.data.shapes
-        rms = jnp.sqrt((d**2).mean(axis=0))
-        return jnp.append(rms.at[task_space.K_SHAPE].set(misread), circle)
+        return jnp.append(task_space.readback_errors(read, truth), circle)
 
     # One model at a time, m traced: one compile for all of them.
     rms = np.stack([np.asarray(one(params, m)) for m in range(len(table))])

@@ -162,22 +162,35 @@ def test_report_has_task_space_and_ring_columns(setup, tmp_path):
     rows = evaluate.dec_lib.select_tasks(test_idx, 8, jax.random.fold_in(key, 5))
     kl = jnp.asarray(np.mean(ctx.iso["kl"], axis=1))
     values = np.linspace(-2.5, 2.5, 3)
-    want = task_space.summarize(
-        task_space.task_traversal_all_models(
-            _enc, _dec, params, dataset.joints[rows], values, config.data, robot, 0.01, kl=kl
-        )
-    )
     sizes = factor_grid.factor_sizes(config.data)
     mig_rows, f = sampling.mig_points(
         sampling.metric_key(jax.random.fold_in(key, 3), "mig"), 300, sizes
     )
     z = jax.vmap(lambda p: _enc(p, dataset.joints[mig_rows])[0])(params)
     ring = cyclic.summarize(cyclic.cyclic_score_all_models(z, f[:, 2], sizes[2]))
+    want = task_space.summarize(
+        task_space.task_traversal_all_models(
+            _enc,
+            _dec,
+            params,
+            dataset.joints[rows],
+            values,
+            config.data,
+            robot,
+            0.01,
+            kl=kl,
+            ring_pair=np.array([r["orientation_ring_pair"] for r in ring]),  # the cyclic pair
+            ring_steps=int(config.eval.ring_traversal_steps),
+        )
+    )
     for m, entry in enumerate(loaded["models"]):
         for k in ("task_score", "task_coverage", "task_active_codes", "orientation_ring_score"):
             assert entry[k] is not None and math.isfinite(entry[k]), (m, k)
         assert 0.0 <= entry["task_score"] <= 1.0
         assert entry["task_score"] == pytest.approx(want[m]["task_score"], abs=1e-6)
+        assert entry["task_ring_pair"] == ring[m]["orientation_ring_pair"]
+        for k in ("task_ring_score", "task_ring_orientation_deg", "task_readback_scale_pct"):
+            assert entry[k] == pytest.approx(want[m][k], rel=1e-5, abs=1e-6), (m, k)
         for k in ("task_median_leakage_mm", "task_median_leakage_deg"):
             if want[m][k] is None:
                 assert entry[k] is None

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from configs import default
-from dvae_jax import data, factor_grid, task_estimator, task_space, task_space_plots
+from dvae_jax import data, factor_grid, report, task_estimator, task_space, task_space_plots
 from dvae_jax import robot as robot_lib
 
 DATA = default.get_config().data  # the full default grid (never built here)
@@ -257,6 +257,132 @@ def test_a_code_the_decoder_ignores_is_inactive():
     assert float(r0["score"]) == pytest.approx(5 / 6, abs=1e-5)
 
 
+# The orientation ring as one unit. A decoder that carries orientation as the angle of
+# codes (2, 5), as the trained models do, and draws the figure smaller inside the ring's
+# hole (radius < 1): codes 0, 1, 3, 4 as _decode's, orientation = atan2(z5, z2).
+
+
+def _decode_ring(params, z):
+    del params
+    radius = jnp.hypot(z[:, 2], z[:, 5])
+    u = z[:, :5].at[:, 2].set(jnp.degrees(jnp.arctan2(z[:, 5], z[:, 2])) / _SLOPE[2])
+    v = jnp.asarray(_OFFSET, u.dtype) + jnp.asarray(_SLOPE, u.dtype) * u
+    shape = jnp.clip(jnp.round(v[:, 0]), 0, len(GRID.shapes) - 1).astype(jnp.int32)
+    outline = jnp.asarray(GRID.outlines(), u.dtype)[shape]
+    scale = v[:, 1] * jnp.clip(radius, 0.5, 1.0)
+    p = data.canvas_transform(outline, scale, jnp.deg2rad(v[:, 2]), v[:, 3:5])
+    q, _ = robot_lib.ik_path(data.canvas_to_robot(p, DATA), 0.0, ROBOT)
+    return robot_lib.normalize(q, ROBOT)
+
+
+def _encode_ring(params, x):
+    mu, logvar = _encode({"mix": jnp.eye(5)}, x)
+    angle = jnp.deg2rad(mu[:, 2] * _SLOPE[2])
+    mu = jnp.concatenate([mu.at[:, 2].set(jnp.cos(angle)), jnp.sin(angle)[:, None]], axis=1)
+    return mu, jnp.zeros_like(mu)
+
+
+@functools.cache
+def _ring_tasks():
+    """8 tasks at orientations 0, 45, ..., 315 deg: their ring codes (cos, sin) have mean 0
+    and equal stds, so the standardised circle through each is the unit circle."""
+    f = np.array([(k % 4, 1 + k % 4, 5 * k, 10 + k, 20 - k) for k in range(8)])
+    q, _ = robot_lib.ik_path(data.task_paths(f, DATA), 0.0, ROBOT)
+    return f, robot_lib.normalize(q, ROBOT)
+
+
+def test_ring_codes_go_round_the_standardised_circle():
+    mu = jax.random.normal(jax.random.key(0), (7, 4)) * jnp.array([1.0, 3.0, 1.0, 0.5])
+    z = np.asarray(task_space.ring_codes(mu, jnp.array([1, 3]), 8))
+    assert z.shape == (8, 7, 4)
+    np.testing.assert_allclose(z[0], np.asarray(mu), atol=1e-5)  # step 0: the task itself
+    np.testing.assert_array_equal(
+        z[:, :, [0, 2]], np.broadcast_to(np.asarray(mu)[:, [0, 2]], (8, 7, 2))
+    )
+    # Half-way round: reflected through the pair's mean (a point of the same circle).
+    centre = np.asarray(mu)[:, [1, 3]].mean(axis=0)
+    np.testing.assert_allclose(z[4][:, [1, 3]], 2 * centre - np.asarray(mu)[:, [1, 3]], atol=1e-5)
+    # Every step keeps the standardised radius of its task.
+    std = np.asarray(mu)[:, [1, 3]].std(axis=0)
+    radius = np.linalg.norm((z[:, :, [1, 3]] - centre) / std, axis=-1)
+    np.testing.assert_allclose(radius, np.broadcast_to(radius[0], radius.shape), rtol=1e-5)
+
+
+def test_the_ring_as_one_unit_turns_orientation_only():
+    _, x = _ring_tasks()
+    r = task_space.task_traversal_all_models(
+        _encode_ring,
+        _decode_ring,
+        {"unused": jnp.zeros((1,))},  # M = 1
+        x,
+        VALUES,
+        DATA,
+        ROBOT,
+        kl=jnp.ones((1, 6)),
+        ring_pair=jnp.array([[2, 5]]),
+    )
+    r = jax.device_get(r)
+    assert r["ring_curves"].shape == (1, 16, 8, 5)
+    # Once round the ring: orientation turns 360 deg in 22.5 deg steps, nothing else moves.
+    np.testing.assert_allclose(r["ring_change"][0], [0, 0, 360.0, 0, 0], atol=2e-3)
+    assert bool(r["ring_valid"][0]) and int(r["ring_controls"][0, -1]) == task_space.K_ORIENT
+    assert float(r["ring_purity"][0, -1]) == pytest.approx(1.0, abs=1e-4)
+    # Units: codes 0, 1, 3, 4 (each its own factor) and the ring (orientation): score 1.
+    assert not r["ring_active"][0, 2] and not r["ring_active"][0, 5]
+    assert float(r["ring_score"][0]) == pytest.approx(1.0, abs=1e-4)
+    # One code of the ring at a time crosses the hole: the figure shrinks and grows back
+    # (38-43 % of scale against a 50 % span) while the angle turns less than 180 deg, so
+    # each "controls" scale and no code controls orientation, as in the trained models.
+    for code in (2, 5):
+        assert int(r["controls"][0, code]) == task_space.K_SCALE
+        assert float(r["change"][0, code, task_space.K_SCALE]) > 30.0
+        assert 0 < float(r["change"][0, code, task_space.K_ORIENT]) < 180.0
+    assert float(r["coverage"][0]) == pytest.approx(0.8) and float(r["score"][0]) < 0.8
+    (row,) = task_space.summarize(r)
+    assert row["task_ring_controls"] == "orientation" and row["task_ring_pair"] == [2, 5]
+    assert row["task_ring_orientation_deg"] == pytest.approx(360.0, abs=2e-3)
+    assert row["task_ring_score"] == pytest.approx(1.0, abs=1e-4) and row["task_ring_valid"]
+
+
+def test_a_ring_with_an_inactive_code_is_left_out():
+    _, x = _test_tasks()
+    mix = jnp.concatenate([jnp.eye(5), jnp.zeros((1, 5))])  # code 5 unused: KL 0
+    r = task_space.task_traversal_all_models(
+        _encode, _decode, {"mix": mix[None]}, x, VALUES, DATA, ROBOT, ring_pair=jnp.array([[2, 5]])
+    )
+    r = jax.tree.map(lambda a: a[0], jax.device_get(r))
+    assert not bool(r["ring_valid"]) and int(r["ring_controls"][-1]) == -1
+    np.testing.assert_array_equal(r["ring_active"][:6], r["active"])  # the pair stays in
+    assert float(r["ring_score"]) == pytest.approx(float(r["score"]), abs=1e-6)
+
+
+def _decode_circle_shifted(params, z):
+    """_decode, but every task drawn as the circle and 5 canvas units (10 mm) to the right."""
+    u = (z @ params["mix"]).at[:, 0].set(-1.5 / 0.6)  # shape coordinate of the circle
+    return _exact_joints(u.at[:, 3].add(5.0 / 28.0))
+
+
+def test_readback_check_reports_what_the_decoder_misdraws():
+    f, x = _test_tasks()
+    params = {"mix": jnp.stack([jnp.eye(5), jnp.eye(5)])}
+    exact = task_space.task_traversal_all_models(_encode, _decode, params, x, VALUES, DATA, ROBOT)
+    np.testing.assert_allclose(np.asarray(exact["readback"]), 0.0, atol=2e-3)
+    r = task_space.task_traversal_all_models(
+        _encode, _decode_circle_shifted, params, x, VALUES, DATA, ROBOT
+    )
+    rb = np.asarray(r["readback"][0])
+    misread = float(np.mean(f[:, 0] != 0))  # the tasks that are not circles
+    assert 0 < misread < 1
+    np.testing.assert_allclose(rb, [misread, 0.0, 0.0, 10.0, 0.0], atol=2e-3)
+    np.testing.assert_allclose(np.asarray(r["readback_span"][0]), rb / [1, 50, 360, 280, 280])
+    rows = task_space.summarize(r)
+    assert rows[0]["task_readback_mm"] == pytest.approx(10.0, abs=2e-3)
+    note = report.readback_note(rows)
+    assert note.startswith("Task-space scores of 2 of 2 models are unreliable")
+    assert f"{misread:.0%} read as another shape" in note
+    assert report.readback_note(task_space.summarize(exact)) is None
+
+
 def test_summary_is_json_ready():
     change = jnp.eye(5).at[:, 0].set(0.0) * jnp.asarray(task_space.factor_spans(DATA))
     out = jax.jit(task_space.score_changes, static_argnums=4)(
@@ -293,3 +419,29 @@ def test_figure_rows_are_active_codes_and_columns_factors(tmp_path):
     # The orientation panel of the orientation code: unwrapped, a straight line of 360 deg.
     median = axes[2, 2].get_lines()[-1].get_ydata()
     np.testing.assert_allclose(np.diff(median), 45.0, atol=1e-3)
+    # A valid ring adds a last row against the angle round it, the loop closed.
+    ring = {"curves": r["curves"][0, 2], "pair": [2, 4], "controls": 2, "purity": 1.0}
+    fig = task_space_plots.task_traversal_figure(
+        r["curves"][0],
+        VALUES,
+        r["active"][0],
+        r["kl"][0],
+        r["controls"][0],
+        r["purity"][0],
+        ring={**ring, "valid": True},
+    )
+    axes = np.asarray(fig.axes).reshape(6, 5)
+    x = axes[5, 2].get_lines()[-1].get_xdata()
+    np.testing.assert_allclose(x, 360.0 * np.arange(10) / 9)
+    assert axes[5, 2].get_facecolor() != axes[5, 1].get_facecolor()
+    assert axes[5, 0].get_ylabel().startswith("ring z2, z4")
+    fig = task_space_plots.task_traversal_figure(
+        r["curves"][0],
+        VALUES,
+        r["active"][0],
+        r["kl"][0],
+        r["controls"][0],
+        r["purity"][0],
+        ring={**ring, "valid": False},
+    )
+    assert len(fig.axes) == 25  # an invalid ring is not drawn
