@@ -109,6 +109,7 @@ def test_bad_backend_and_figure_models_are_config_errors(setup):
         ("metrics_backend", "gpu", "metrics_backend"),
         ("figure_models", (5,), "figure_models"),
         ("task_space_tasks", -1, "task_space_tasks"),
+        ("ring_traversal_steps", 2, "ring_traversal_steps"),
     ):
         c = _config()
         c.eval[field] = value
