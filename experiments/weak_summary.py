@@ -43,6 +43,10 @@ TASK_KEYS = (
     ("task_score", "task score", 1.0),
     ("task_median_leakage_mm", "median leakage (mm)", 1.0),
     ("task_median_leakage_deg", "median leakage (deg)", 1.0),
+    ("task_ring_score", "task score, ring as one unit", 1.0),
+    ("task_ring_orientation_deg", "orientation once round the ring (deg)", 1.0),
+    ("task_ring_leakage_mm", "position drift round the ring (mm)", 1.0),
+    ("task_readback_shape_misread", "reconstructions read as another shape", 1.0),
     ("orientation_ring_score", "orientation ring score", 1.0),
     ("mig_gap_2", "orientation MIG term", 1.0),
 )
