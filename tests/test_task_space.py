@@ -421,27 +421,15 @@ def test_figure_rows_are_active_codes_and_columns_factors(tmp_path):
     np.testing.assert_allclose(np.diff(median), 45.0, atol=1e-3)
     # A valid ring adds a last row against the angle round it, the loop closed.
     ring = {"curves": r["curves"][0, 2], "pair": [2, 4], "controls": 2, "purity": 1.0}
-    fig = task_space_plots.task_traversal_figure(
+    draw = functools.partial(
+        task_space_plots.task_traversal_figure,
         r["curves"][0],
         VALUES,
-        r["active"][0],
-        r["kl"][0],
-        r["controls"][0],
-        r["purity"][0],
-        ring={**ring, "valid": True},
+        *(r[k][0] for k in ("active", "kl", "controls", "purity")),
     )
-    axes = np.asarray(fig.axes).reshape(6, 5)
+    axes = np.asarray(draw(ring={**ring, "valid": True}).axes).reshape(6, 5)
     x = axes[5, 2].get_lines()[-1].get_xdata()
     np.testing.assert_allclose(x, 360.0 * np.arange(10) / 9)
     assert axes[5, 2].get_facecolor() != axes[5, 1].get_facecolor()
     assert axes[5, 0].get_ylabel().startswith("ring z2, z4")
-    fig = task_space_plots.task_traversal_figure(
-        r["curves"][0],
-        VALUES,
-        r["active"][0],
-        r["kl"][0],
-        r["controls"][0],
-        r["purity"][0],
-        ring={**ring, "valid": False},
-    )
-    assert len(fig.axes) == 25  # an invalid ring is not drawn
+    assert len(draw(ring={**ring, "valid": False}).axes) == 25  # an invalid ring: not drawn
