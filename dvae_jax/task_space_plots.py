@@ -47,9 +47,14 @@ def _ring_row(ring):
     closed = np.concatenate([curves, curves[:1]], axis=0)
     i, j = (int(v) for v in ring["pair"])
     c = int(ring["controls"])
-    what = factor_grid.FACTOR_NAMES[c] if c >= 0 else "nothing"
-    label = f"ring z{i}, z{j}\n→ {what} (purity {float(ring['purity']):.2f})"
+    label = f"ring z{i}, z{j}\n{_controls_text(c, ring['purity'])}"
     return x, closed, c, label, "angle round the ring (deg)"
+
+
+def _controls_text(controls: int, purity) -> str:
+    """ "→ <factor> (purity p)" of a row's label ("nothing" for -1)."""
+    what = factor_grid.FACTOR_NAMES[controls] if controls >= 0 else "nothing"
+    return f"→ {what} (purity {float(purity):.2f})"
 
 
 def task_traversal_figure(
@@ -81,8 +86,7 @@ def task_traversal_figure(
     rows = []
     for l in np.flatnonzero(np.asarray(active)):
         c = int(controls[l])
-        what = factor_grid.FACTOR_NAMES[c] if c >= 0 else "nothing"
-        label = f"z{l}  KL {float(kl[l]):.2g}\n→ {what} (purity {float(purity[l]):.2f})"
+        label = f"z{l}  KL {float(kl[l]):.2g}\n{_controls_text(c, purity[l])}"
         rows.append((values, curves[l], c, label, "code value"))
     if ring is not None and bool(ring["valid"]):
         rows.append(_ring_row(ring))

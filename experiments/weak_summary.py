@@ -38,7 +38,9 @@ PER_MODEL_KEYS = (
 OPTIONAL_KEYS = ("accuracy_executed_m", "repeatability_executed_m")
 # The task-space view (issue 20; evaluate.py writes them for every model): the traversal
 # score in [0, 1], the median leakage of a code into the factors it does not control
-# (mm of position, degrees of orientation), and orientation's best code-pair ring score.
+# (mm of position, degrees of orientation), the same score with the orientation ring as
+# one unit and what one turn round the ring does, the read-back check (the fraction of
+# reconstructions read as another shape), and orientation's best code-pair ring score.
 TASK_KEYS = (
     ("task_score", "task score", 1.0),
     ("task_median_leakage_mm", "median leakage (mm)", 1.0),
