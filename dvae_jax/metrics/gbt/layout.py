@@ -18,6 +18,9 @@ import numpy as np
 TIE = np.float32(1e-7)  # scikit-learn FEATURE_THRESHOLD, a float32 constant
 GROUP = 4  # blocks per group: the search bounds whole groups first
 _CHUNK_ELEMENTS = 200_000  # per pass, so the [rows, D, NP] temporaries stay in cache
+# The aggregates hold three float64 chunks at once (gradients, masked gradients, mask);
+# at this size they fit one core's L2 even when two threads share the machine.
+_AGGREGATE_CHUNK = 55_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,10 +58,12 @@ class SortedFeatures:
         n, d = x.shape
         nb = -(-n // (block * GROUP)) * GROUP  # whole groups of blocks
         pad = nb * block - n
-        perm = np.argsort(x, axis=0, kind="stable").T  # [D, N]
+        # C order throughout: a transposed (Fortran-order) perm makes every gather's index
+        # reads strided, about 3x slower.
+        perm = np.ascontiguousarray(np.argsort(x, axis=0, kind="stable").T)  # [D, N]
         rank = np.empty_like(perm)
         np.put_along_axis(rank, perm, np.arange(n)[None, :], axis=1)
-        values = np.take_along_axis(x.T, perm, axis=1)  # float32
+        values = np.take_along_axis(np.ascontiguousarray(x.T), perm, axis=1)  # float32
         plus = values + TIE  # float32 arithmetic, as the Cython test
         gap_ok = np.zeros((d, n), dtype=bool)
         gap_ok[:, 1:] = values[:, 1:] > plus[:, :-1]
@@ -82,14 +87,26 @@ class SortedFeatures:
             block_tie_free=~np.pad(rare, ((0, 0), (0, pad))).reshape(d, nb, block).any(-1),
         )
 
-    def gather(self, per_point: np.ndarray, pad_value=0) -> np.ndarray:
-        """[R, N] per-point values -> [R, D, NP] in each feature's sorted order."""
+    def scratch(self, num_rows: int, dtype) -> np.ndarray:
+        """An uninitialised [R, D, NP] array for ``gather(..., out=)``."""
+        return np.empty((num_rows,) + self.perm.shape, dtype)
+
+    def gather(self, per_point: np.ndarray, pad_value=0, out=None) -> np.ndarray:
+        """[R, N] per-point values -> [R, D, NP] in each feature's sorted order.
+
+        ``out`` (from ``scratch``) is overwritten and returned: reusing it across stages
+        saves the kernel's zeroing of a fresh array's pages (tens of MB per stage).
+        """
         r = per_point.shape[0]
         ext = np.concatenate([per_point, np.full((r, 1), pad_value, per_point.dtype)], axis=1)
-        out = np.empty((r,) + self.perm.shape, per_point.dtype)
+        if out is None:
+            out = self.scratch(r, per_point.dtype)
 
-        def work(sl):
-            np.take(ext[sl], self.perm, axis=1, out=out[sl])
+        def work(index):
+            sl = index[0]
+            # perm holds valid indices only, so "clip" never clips; it skips the bounds
+            # check and the buffered copy of mode="raise".
+            np.take(ext[sl], self.perm, axis=1, out=out[sl], mode="clip")
 
         _in_chunks(work, r, self.perm.size)
         return out
@@ -98,21 +115,40 @@ class SortedFeatures:
 _POOL = None
 
 
-def _in_chunks(work, num_rows: int, row_size: int) -> None:
-    """Runs work(row_slice) over cache-sized row chunks, on worker threads when there is
-    more than one chunk (NumPy releases the GIL inside its loops) and the caller is not
-    itself a worker."""
+def _in_chunks(
+    work, num_rows: int, row_size: int, split_rows: int = 1, chunk: int = _CHUNK_ELEMENTS
+) -> None:
+    """Runs work(index) over cache-sized chunks of [R, split_rows, ...] arrays, on worker
+    threads when there is more than one chunk (NumPy releases the GIL inside its loops)
+    and the caller is not itself a worker.
+
+    index is (row slice, slice of the second axis): several whole rows when a row holds
+    at most ``chunk`` (of row_size) elements, else one row cut along its second axis (of
+    split_rows entries) into near-equal pieces; split_rows=1 never cuts a row.
+    """
     global _POOL
-    step = max(1, _CHUNK_ELEMENTS // row_size)
-    slices = [slice(r0, min(r0 + step, num_rows)) for r0 in range(0, num_rows, step)]
+    if row_size <= chunk or split_rows == 1:
+        step = max(1, chunk // row_size)
+        chunks = [
+            (slice(r0, min(r0 + step, num_rows)), slice(None))
+            for r0 in range(0, num_rows, step)
+        ]
+    else:
+        pieces = -(-row_size // chunk)
+        step = -(-split_rows // pieces)
+        chunks = [
+            (slice(r, r + 1), slice(f0, min(f0 + step, split_rows)))
+            for r in range(num_rows)
+            for f0 in range(0, split_rows, step)
+        ]
     nested = threading.current_thread() is not threading.main_thread()
-    if len(slices) == 1 or (os.cpu_count() or 1) == 1 or nested:
-        for sl in slices:
-            work(sl)
+    if len(chunks) == 1 or (os.cpu_count() or 1) == 1 or nested:
+        for index in chunks:
+            work(index)
         return
     if _POOL is None:
         _POOL = concurrent.futures.ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1))
-    list(_POOL.map(work, slices))
+    list(_POOL.map(work, chunks))
 
 
 def _aggregates(feats, sorted_grad, node_sorted, parent):
@@ -126,27 +162,30 @@ def _aggregates(feats, sorted_grad, node_sorted, parent):
 
     ones = np.ones(b)  # block sums as matrix-vector products: faster than short reduces
 
-    def work(sl):
-        g = sorted_grad[sl]
-        cc = g.shape[0]
-        gb = g.reshape(cc, d, nb, b)
+    def work(index):
+        rows, fs = index
+        g = sorted_grad[rows, fs]
+        cc, dd = g.shape[:2]
+        gb = g.reshape(cc, dd, nb, b)
         if node_sorted is None:
-            s[sl, 0] = gb @ ones
-            q[sl, 0] = np.einsum("...i,...i->...", gb, gb)
-            p[sl, 0] = np.maximum(gb, 0) @ ones
+            np.matmul(gb, ones, out=s[rows, 0, fs])
+            np.einsum("...i,...i->...", gb, gb, out=q[rows, 0, fs])
+            np.matmul(np.maximum(gb, 0), ones, out=p[rows, 0, fs])
             return
-        nodes = node_sorted[sl]
+        nodes = node_sorted[rows, fs].reshape(cc, dd, nb, b)
+        member = np.empty_like(gb)  # 1.0 / 0.0: its block sums count members exactly
         gm = np.empty_like(gb)
         for j in range(m_prev):
-            member = (nodes == 2 * j).reshape(cc, d, nb, b)
+            at = (rows, 2 * j, fs)
+            np.equal(nodes, 2 * j, out=member)
             np.multiply(gb, member, out=gm)
-            s[sl, 2 * j] = gm @ ones
-            q[sl, 2 * j] = np.einsum("...i,...i->...", gm, gb)
+            np.matmul(gm, ones, out=s[at])
+            np.einsum("...i,...i->...", gm, gb, out=q[at])
             np.maximum(gm, 0, out=gm)
-            p[sl, 2 * j] = gm @ ones
-            c[sl, 2 * j] = member.view(np.uint8).sum(-1, dtype=np.int64)
+            np.matmul(gm, ones, out=p[at])
+            c[at] = member @ ones
 
-    _in_chunks(work, r, d * npad)
+    _in_chunks(work, r, d * npad, d, _AGGREGATE_CHUNK)
     if parent is None:
         c[:] = feats.real
         return s, q, p, c
@@ -156,7 +195,7 @@ def _aggregates(feats, sorted_grad, node_sorted, parent):
     return s, q, p, c
 
 
-def level_aggregates(feats, sorted_grad, node, parent):
+def level_aggregates(feats, sorted_grad, node, parent, node_out=None):
     """Block aggregates of one level and per-node totals.
 
     Args:
@@ -164,6 +203,7 @@ def level_aggregates(feats, sorted_grad, node, parent):
       sorted_grad: [R, D, NP] negative gradients in sorted order.
       node: [R, N] node index of each point within this level (-1: in a finished leaf).
       parent: the previous level's aggregates (None at the root).
+      node_out: optional int8 [R, D, NP] scratch that receives the node ids in sorted order.
 
     Returns:
       (aggregates, node ids in sorted order [R, D, NP] or None at the root,
@@ -171,7 +211,7 @@ def level_aggregates(feats, sorted_grad, node, parent):
     """
     node_sorted = None
     if parent is not None:
-        node_sorted = feats.gather(node.astype(np.int8), pad_value=-1)
+        node_sorted = feats.gather(node.astype(np.int8), pad_value=-1, out=node_out)
     agg = _aggregates(feats, sorted_grad, node_sorted, parent)
     s, q, _, c = agg
     return agg, node_sorted, c[:, :, 0].sum(-1), s[:, :, 0].sum(-1), q[:, :, 0].sum(-1)

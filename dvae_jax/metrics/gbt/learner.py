@@ -167,14 +167,19 @@ class _StageTrees:
     gain: np.ndarray  # [R, D] unnormalised impurity decrease per feature
 
 
-def _grow_stage(feats, grad, max_depth, prune, salt, row_ids):
-    """Grows the depth-``max_depth`` regression tree of every row on its gradients [R, N]."""
+def _grow_stage(feats, grad, max_depth, prune, salt, row_ids, scratch=None):
+    """Grows the depth-``max_depth`` regression tree of every row on its gradients [R, N].
+
+    scratch: optional (float64, int8) [R, D, NP] arrays, overwritten, for the sorted
+    gradients and node ids (see ``SortedFeatures.gather``).
+    """
     num_rows, n = grad.shape
     d = feats.rank.shape[0]
     rows = np.arange(num_rows)[:, None]
     points = np.arange(n)[None, :]
     rank_flat = feats.rank.reshape(-1)
-    sorted_grad = feats.gather(grad)  # [R, D, NP]
+    grad_out, node_out = (None, None) if scratch is None else scratch
+    sorted_grad = feats.gather(grad, out=grad_out)  # [R, D, NP]
     num_internal = 2**max_depth - 1
     feature = np.zeros((num_rows, num_internal), dtype=np.int64)
     threshold = np.full((num_rows, num_internal), np.inf)
@@ -186,7 +191,9 @@ def _grow_stage(feats, grad, max_depth, prune, salt, row_ids):
         width = 2**level
         # Index within this level; points that stopped above get negative ids (no node).
         node = heap - (width - 1)
-        agg, node_sorted, count, total, sq = level_aggregates(feats, sorted_grad, node, agg)
+        agg, node_sorted, count, total, sq = level_aggregates(
+            feats, sorted_grad, node, agg, node_out
+        )
         with np.errstate(invalid="ignore", divide="ignore"):
             impurity = sq / count - (total / count) ** 2
         # scikit-learn's leaf test is impurity <= EPSILON; a pure node's impurity is a
@@ -229,17 +236,25 @@ def _grow_stage(feats, grad, max_depth, prune, salt, row_ids):
     return _StageTrees(feature, threshold, heap.astype(np.int64), gain)
 
 
-def _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_ids):
-    """_grow_stage on disjoint groups of tree rows in worker threads (trees of one stage
-    are independent; NumPy releases the GIL), merged back in row order."""
-    groups = np.array_split(np.arange(grad.shape[0]), min(grad.shape[0], _WORKERS))
+def _row_groups(num_rows):
+    """The disjoint groups of tree rows that grow in separate threads."""
+    return np.array_split(np.arange(num_rows), min(num_rows, _WORKERS))
 
-    def grow(rows):
-        return _grow_stage(feats, grad[rows], max_depth, prune, salt, row_ids[rows])
+
+def _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_ids, scratch):
+    """_grow_stage on disjoint groups of tree rows in worker threads (trees of one stage
+    are independent; NumPy releases the GIL), merged back in row order.
+
+    scratch: per group of ``_row_groups`` its (float64, int8) [rows, D, NP] scratch.
+    """
+    groups = _row_groups(grad.shape[0])
+
+    def grow(rows, work):
+        return _grow_stage(feats, grad[rows], max_depth, prune, salt, row_ids[rows], work)
 
     if len(groups) == 1:
-        return grow(groups[0])
-    parts = _executor().map(grow, groups)
+        return grow(groups[0], scratch[0])
+    parts = _executor().map(grow, groups, scratch)
     return _StageTrees(
         *(np.concatenate(a) for a in zip(*(dataclasses.astuple(p) for p in parts), strict=True))
     )
@@ -311,6 +326,11 @@ def fit_gbt(
     raw = np.tile(raw0[:, None], (1, n))  # [R, N]
 
     feats = SortedFeatures.build(x, block)
+    # Reused by every stage: a fresh array per stage costs page faults and zeroing.
+    scratch = [
+        (feats.scratch(len(g), np.float64), feats.scratch(len(g), np.int8))
+        for g in _row_groups(num_rows)
+    ]
     num_internal = 2**max_depth - 1
     feature = np.zeros((n_estimators, num_rows, num_internal), dtype=np.int64)
     threshold = np.full((n_estimators, num_rows, num_internal), np.inf)
@@ -321,7 +341,7 @@ def fit_gbt(
         grad = _negative_gradient(raw, onehot, row_target, num_classes)
         salt = (seed * 1_000_003 + s) % 2**62  # stage s of any fit with this seed
         # A tree's tie order depends on its class, not on its row in this joint fit.
-        tree = _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_class)
+        tree = _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_class, scratch)
         feature[s], threshold[s] = tree.feature, tree.threshold
         importance += tree.gain
         relevant |= tree.gain.any(axis=1)
