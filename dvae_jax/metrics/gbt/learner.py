@@ -146,15 +146,23 @@ def _init_raw(codes, num_classes):
 
 
 def _negative_gradient(raw, onehot, row_target, num_classes):
-    """y − p per tree row [R, N]: softmax within each multiclass target, expit if binary."""
-    prob = np.empty_like(raw)
-    for t, k in enumerate(num_classes):
-        rows = row_target == t
-        if k == 2:
-            prob[rows] = scipy.special.expit(raw[rows])
+    """y − p per tree row [R, N]: softmax within each multiclass target, expit if binary
+    (targets in worker threads: each writes only its own rows)."""
+    grad = np.empty_like(raw)
+
+    def one(t):
+        rows = np.nonzero(row_target == t)[0]
+        if num_classes[t] == 2:
+            prob = scipy.special.expit(raw[rows])
         else:
-            prob[rows] = scipy.special.softmax(raw[rows], axis=0)
-    return onehot - prob
+            prob = scipy.special.softmax(raw[rows], axis=0)
+        grad[rows] = onehot[rows] - prob
+
+    if len(num_classes) == 1:
+        one(0)
+    else:
+        list(_executor().map(one, range(len(num_classes))))
+    return grad
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,6 +173,7 @@ class _StageTrees:
     threshold: np.ndarray
     leaf: np.ndarray
     gain: np.ndarray  # [R, D] unnormalised impurity decrease per feature
+    value: np.ndarray | None = None  # [R, 2**(depth+1) - 1] Newton value per heap node
 
 
 def _grow_stage(feats, grad, max_depth, prune, salt, row_ids, scratch=None):
@@ -241,16 +250,25 @@ def _row_groups(num_rows):
     return np.array_split(np.arange(num_rows), min(num_rows, _WORKERS))
 
 
-def _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_ids, scratch):
-    """_grow_stage on disjoint groups of tree rows in worker threads (trees of one stage
-    are independent; NumPy releases the GIL), merged back in row order.
+def _grow_stages_parallel(
+    feats, grad, onehot, newton_scale, max_depth, prune, salt, row_ids, scratch
+):
+    """_grow_stage and the leaves' Newton step on disjoint groups of tree rows in worker
+    threads (trees of one stage are independent; NumPy releases the GIL), merged back in
+    row order.
 
+    grad, onehot: [R, N]; newton_scale, row_ids: [R].
     scratch: per group of ``_row_groups`` its (float64, int8) [rows, D, NP] scratch.
     """
     groups = _row_groups(grad.shape[0])
+    num_nodes = 2 ** (max_depth + 1) - 1
 
     def grow(rows, work):
-        return _grow_stage(feats, grad[rows], max_depth, prune, salt, row_ids[rows], work)
+        g = grad[rows]
+        tree = _grow_stage(feats, g, max_depth, prune, salt, row_ids[rows], work)
+        # Row by row the same sums as over all rows: bincount adds in point order.
+        value = _newton_step(g, onehot[rows], tree.leaf, newton_scale[rows], num_nodes)
+        return dataclasses.replace(tree, value=value)
 
     if len(groups) == 1:
         return grow(groups[0], scratch[0])
@@ -341,11 +359,13 @@ def fit_gbt(
         grad = _negative_gradient(raw, onehot, row_target, num_classes)
         salt = (seed * 1_000_003 + s) % 2**62  # stage s of any fit with this seed
         # A tree's tie order depends on its class, not on its row in this joint fit.
-        tree = _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_class, scratch)
+        tree = _grow_stages_parallel(
+            feats, grad, onehot, newton_scale, max_depth, prune, salt, row_class, scratch
+        )
         feature[s], threshold[s] = tree.feature, tree.threshold
         importance += tree.gain
         relevant |= tree.gain.any(axis=1)
-        value = _newton_step(grad, onehot, tree.leaf, newton_scale, 2 * num_internal + 1)
+        value = tree.value
         raw += learning_rate * np.take_along_axis(value, tree.leaf, axis=1)
         # A leaf at depth l < max_depth is reached through its always-left descendant.
         heap = np.arange(2 * num_internal + 1)

@@ -109,6 +109,9 @@ def _bounds(s, q, p, c, sb, nbefore, t, n_node, is_open, edge_ok):
     Returns (upper bound, exact proxy of splitting just before the range's first member,
     -inf where there is no candidate / that is not a known-valid candidate).
     """
+    # Counts as float64 (exact below 2**53): the same values as NumPy's own int -> float
+    # promotion in each mixed operation below, without converting in every one of them.
+    c, nbefore, n_node = (np.asarray(a, dtype=np.float64) for a in (c, nbefore, n_node))
     mean = t / np.maximum(n_node, 1)
     n_lo = np.maximum(nbefore, 1)
     n_hi = np.minimum(nbefore + c - 1, n_node - 1)
@@ -142,7 +145,12 @@ def _candidate_blocks(feats, agg, sb, nbefore, total, count, is_open):
     ng = nb // _GROUP  # SortedFeatures pads to whole groups
 
     def group_sum(a):
-        return a.reshape(r, m, d, ng, _GROUP).sum(-1)
+        # ((0 + a_0) + a_1) + ... over each group's blocks: the order (and so the bits) of
+        # a.reshape(r, m, d, ng, _GROUP).sum(-1), without its slow reduce over a short axis.
+        out = a[..., 0::_GROUP] + 0
+        for i in range(1, _GROUP):
+            out += a[..., i::_GROUP]
+        return out
 
     t4, n4, open4 = total[:, :, None, None], count[:, :, None, None], is_open[:, :, None, None]
     edge_ok = feats.block_tie_free.reshape(d, ng, _GROUP).all(-1)
