@@ -158,6 +158,24 @@ def test_several_targets_equal_separate_fits():
         np.testing.assert_array_equal(model.train_raw, alone.train_raw)
 
 
+def test_chunking_and_threads_do_not_change_the_model(monkeypatch):
+    """Bit for bit: aggregates cut within a row (one feature per chunk), one worker
+    thread or two, and the scratch buffers reused across stages."""
+    from dvae_jax.metrics.gbt import layout, learner
+
+    x, y0 = _problem(8, 600, 4, 4)
+    _, y1 = _problem(9, 600, 4, 2)
+    ref = fit_gbt(x, [y0, y1], n_estimators=8)
+    monkeypatch.setattr(layout, "_AGGREGATE_CHUNK", 100)
+    for workers in (1, 2):
+        monkeypatch.setattr(learner, "_WORKERS", workers)
+        got = fit_gbt(x, [y0, y1], n_estimators=8)
+        for a, b in zip(ref, got, strict=True):
+            for field in ("feature", "threshold", "leaf_value", "train_raw"):
+                np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+            np.testing.assert_array_equal(a.feature_importances_, b.feature_importances_)
+
+
 def test_single_class_raises():
     with pytest.raises(ValueError, match="single class"):
         fit_gbt(np.zeros((10, 2)), [np.ones(10)])

@@ -130,8 +130,7 @@ def _in_chunks(
     if row_size <= chunk or split_rows == 1:
         step = max(1, chunk // row_size)
         chunks = [
-            (slice(r0, min(r0 + step, num_rows)), slice(None))
-            for r0 in range(0, num_rows, step)
+            (slice(r0, min(r0 + step, num_rows)), slice(None)) for r0 in range(0, num_rows, step)
         ]
     else:
         pieces = -(-row_size // chunk)
