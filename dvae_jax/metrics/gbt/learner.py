@@ -232,16 +232,19 @@ def _grow_stage(feats, grad, max_depth, prune, salt, row_ids, scratch=None):
         threshold[:, level_heap] = np.where(split, best.threshold, np.inf)
         if not split.any():
             break
-        # Route points of split nodes: right iff their rank on the split feature is >= the
-        # position; all other points stay where they are (their leaf).
-        offset = np.full((num_rows, 2 * num_internal + 1), -1, dtype=np.int64)
-        offset[:, level_heap] = np.where(split, best.feature * n, -1)
-        where = np.zeros_like(offset)
-        where[:, level_heap] = best.position
+        # Route points through [R, heap node] tables: a split node sends a point to its
+        # left child 2h+1, plus 1 (right) iff its rank on the split feature is >= the
+        # position; any other node keeps its points (its leaf: the cut n is never reached).
+        size = 2 * num_internal + 1
+        child = np.tile(np.arange(size, dtype=np.int32), (num_rows, 1))
+        child[:, level_heap] = np.where(split, 2 * level_heap + 1, level_heap)
+        f_base = np.zeros((num_rows, size), dtype=np.int64)
+        f_base[:, level_heap] = np.where(split, best.feature * n, 0)
+        cut = np.full((num_rows, size), n, dtype=np.int64)
+        cut[:, level_heap] = np.where(split, best.position, n)
         flat = heap + table
-        f_off = offset.reshape(-1)[flat]
-        right = rank_flat[np.maximum(f_off, 0) + points] >= where.reshape(-1)[flat]
-        heap = np.where(f_off >= 0, 2 * heap + 1 + right, heap).astype(np.int32)
+        right = rank_flat[f_base.reshape(-1)[flat] + points] >= cut.reshape(-1)[flat]
+        heap = child.reshape(-1)[flat] + right  # int32
     return _StageTrees(feature, threshold, heap.astype(np.int64), gain)
 
 
