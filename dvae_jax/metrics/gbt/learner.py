@@ -46,9 +46,6 @@ from dvae_jax.metrics.gbt.search import best_splits
 _IMPURITY_EPS = np.finfo(np.float64).eps  # scikit-learn's leaf test: impurity <= EPSILON
 _PURE_ROUNDING = 64 * np.finfo(np.float64).eps  # relative rounding error of an impurity
 _WORKERS = min(4, os.cpu_count() or 1)  # threads growing disjoint groups of trees
-# Row groups per thread: a thread that finishes early takes the next group (the groups'
-# costs differ by ~10%), and a smaller group's [rows, D, NP] arrays sit closer in cache.
-_GROUPS_PER_WORKER = 2
 _EXECUTOR = None
 
 
@@ -252,8 +249,8 @@ def _grow_stage(feats, grad, max_depth, prune, salt, row_ids, scratch=None):
 
 
 def _row_groups(num_rows):
-    """The disjoint groups of tree rows that grow in the worker threads."""
-    return np.array_split(np.arange(num_rows), min(num_rows, _GROUPS_PER_WORKER * _WORKERS))
+    """The disjoint groups of tree rows that grow in separate threads."""
+    return np.array_split(np.arange(num_rows), min(num_rows, _WORKERS))
 
 
 def _grow_stages_parallel(
