@@ -146,15 +146,23 @@ def _init_raw(codes, num_classes):
 
 
 def _negative_gradient(raw, onehot, row_target, num_classes):
-    """y − p per tree row [R, N]: softmax within each multiclass target, expit if binary."""
-    prob = np.empty_like(raw)
-    for t, k in enumerate(num_classes):
-        rows = row_target == t
-        if k == 2:
-            prob[rows] = scipy.special.expit(raw[rows])
+    """y − p per tree row [R, N]: softmax within each multiclass target, expit if binary
+    (targets in worker threads: each writes only its own rows)."""
+    grad = np.empty_like(raw)
+
+    def one(t):
+        rows = np.nonzero(row_target == t)[0]
+        if num_classes[t] == 2:
+            prob = scipy.special.expit(raw[rows])
         else:
-            prob[rows] = scipy.special.softmax(raw[rows], axis=0)
-    return onehot - prob
+            prob = scipy.special.softmax(raw[rows], axis=0)
+        grad[rows] = onehot[rows] - prob
+
+    if len(num_classes) == 1:
+        one(0)
+    else:
+        list(_executor().map(one, range(len(num_classes))))
+    return grad
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,16 +173,22 @@ class _StageTrees:
     threshold: np.ndarray
     leaf: np.ndarray
     gain: np.ndarray  # [R, D] unnormalised impurity decrease per feature
+    value: np.ndarray | None = None  # [R, 2**(depth+1) - 1] Newton value per heap node
 
 
-def _grow_stage(feats, grad, max_depth, prune, salt, row_ids):
-    """Grows the depth-``max_depth`` regression tree of every row on its gradients [R, N]."""
+def _grow_stage(feats, grad, max_depth, prune, salt, row_ids, scratch=None):
+    """Grows the depth-``max_depth`` regression tree of every row on its gradients [R, N].
+
+    scratch: optional (float64, int8) [R, D, NP] arrays, overwritten, for the sorted
+    gradients and node ids (see ``SortedFeatures.gather``).
+    """
     num_rows, n = grad.shape
     d = feats.rank.shape[0]
     rows = np.arange(num_rows)[:, None]
     points = np.arange(n)[None, :]
     rank_flat = feats.rank.reshape(-1)
-    sorted_grad = feats.gather(grad)  # [R, D, NP]
+    grad_out, node_out = (None, None) if scratch is None else scratch
+    sorted_grad = feats.gather(grad, out=grad_out)  # [R, D, NP]
     num_internal = 2**max_depth - 1
     feature = np.zeros((num_rows, num_internal), dtype=np.int64)
     threshold = np.full((num_rows, num_internal), np.inf)
@@ -186,7 +200,9 @@ def _grow_stage(feats, grad, max_depth, prune, salt, row_ids):
         width = 2**level
         # Index within this level; points that stopped above get negative ids (no node).
         node = heap - (width - 1)
-        agg, node_sorted, count, total, sq = level_aggregates(feats, sorted_grad, node, agg)
+        agg, node_sorted, count, total, sq = level_aggregates(
+            feats, sorted_grad, node, agg, node_out
+        )
         with np.errstate(invalid="ignore", divide="ignore"):
             impurity = sq / count - (total / count) ** 2
         # scikit-learn's leaf test is impurity <= EPSILON; a pure node's impurity is a
@@ -216,30 +232,50 @@ def _grow_stage(feats, grad, max_depth, prune, salt, row_ids):
         threshold[:, level_heap] = np.where(split, best.threshold, np.inf)
         if not split.any():
             break
-        # Route points of split nodes: right iff their rank on the split feature is >= the
-        # position; all other points stay where they are (their leaf).
-        offset = np.full((num_rows, 2 * num_internal + 1), -1, dtype=np.int64)
-        offset[:, level_heap] = np.where(split, best.feature * n, -1)
-        where = np.zeros_like(offset)
-        where[:, level_heap] = best.position
+        # Route points through [R, heap node] tables: a split node sends a point to its
+        # left child 2h+1, plus 1 (right) iff its rank on the split feature is >= the
+        # position; any other node keeps its points (its leaf: the cut n is never reached).
+        size = 2 * num_internal + 1
+        child = np.tile(np.arange(size, dtype=np.int32), (num_rows, 1))
+        child[:, level_heap] = np.where(split, 2 * level_heap + 1, level_heap)
+        f_base = np.zeros((num_rows, size), dtype=np.int64)
+        f_base[:, level_heap] = np.where(split, best.feature * n, 0)
+        cut = np.full((num_rows, size), n, dtype=np.int64)
+        cut[:, level_heap] = np.where(split, best.position, n)
         flat = heap + table
-        f_off = offset.reshape(-1)[flat]
-        right = rank_flat[np.maximum(f_off, 0) + points] >= where.reshape(-1)[flat]
-        heap = np.where(f_off >= 0, 2 * heap + 1 + right, heap).astype(np.int32)
+        right = rank_flat[f_base.reshape(-1)[flat] + points] >= cut.reshape(-1)[flat]
+        heap = child.reshape(-1)[flat] + right  # int32
     return _StageTrees(feature, threshold, heap.astype(np.int64), gain)
 
 
-def _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_ids):
-    """_grow_stage on disjoint groups of tree rows in worker threads (trees of one stage
-    are independent; NumPy releases the GIL), merged back in row order."""
-    groups = np.array_split(np.arange(grad.shape[0]), min(grad.shape[0], _WORKERS))
+def _row_groups(num_rows):
+    """The disjoint groups of tree rows that grow in separate threads."""
+    return np.array_split(np.arange(num_rows), min(num_rows, _WORKERS))
 
-    def grow(rows):
-        return _grow_stage(feats, grad[rows], max_depth, prune, salt, row_ids[rows])
+
+def _grow_stages_parallel(
+    feats, grad, onehot, newton_scale, max_depth, prune, salt, row_ids, scratch
+):
+    """_grow_stage and the leaves' Newton step on disjoint groups of tree rows in worker
+    threads (trees of one stage are independent; NumPy releases the GIL), merged back in
+    row order.
+
+    grad, onehot: [R, N]; newton_scale, row_ids: [R].
+    scratch: per group of ``_row_groups`` its (float64, int8) [rows, D, NP] scratch.
+    """
+    groups = _row_groups(grad.shape[0])
+    num_nodes = 2 ** (max_depth + 1) - 1
+
+    def grow(rows, work):
+        g = grad[rows]
+        tree = _grow_stage(feats, g, max_depth, prune, salt, row_ids[rows], work)
+        # Row by row the same sums as over all rows: bincount adds in point order.
+        value = _newton_step(g, onehot[rows], tree.leaf, newton_scale[rows], num_nodes)
+        return dataclasses.replace(tree, value=value)
 
     if len(groups) == 1:
-        return grow(groups[0])
-    parts = _executor().map(grow, groups)
+        return grow(groups[0], scratch[0])
+    parts = _executor().map(grow, groups, scratch)
     return _StageTrees(
         *(np.concatenate(a) for a in zip(*(dataclasses.astuple(p) for p in parts), strict=True))
     )
@@ -311,6 +347,11 @@ def fit_gbt(
     raw = np.tile(raw0[:, None], (1, n))  # [R, N]
 
     feats = SortedFeatures.build(x, block)
+    # Reused by every stage: a fresh array per stage costs page faults and zeroing.
+    scratch = [
+        (feats.scratch(len(g), np.float64), feats.scratch(len(g), np.int8))
+        for g in _row_groups(num_rows)
+    ]
     num_internal = 2**max_depth - 1
     feature = np.zeros((n_estimators, num_rows, num_internal), dtype=np.int64)
     threshold = np.full((n_estimators, num_rows, num_internal), np.inf)
@@ -321,11 +362,13 @@ def fit_gbt(
         grad = _negative_gradient(raw, onehot, row_target, num_classes)
         salt = (seed * 1_000_003 + s) % 2**62  # stage s of any fit with this seed
         # A tree's tie order depends on its class, not on its row in this joint fit.
-        tree = _grow_stages_parallel(feats, grad, max_depth, prune, salt, row_class)
+        tree = _grow_stages_parallel(
+            feats, grad, onehot, newton_scale, max_depth, prune, salt, row_class, scratch
+        )
         feature[s], threshold[s] = tree.feature, tree.threshold
         importance += tree.gain
         relevant |= tree.gain.any(axis=1)
-        value = _newton_step(grad, onehot, tree.leaf, newton_scale, 2 * num_internal + 1)
+        value = tree.value
         raw += learning_rate * np.take_along_axis(value, tree.leaf, axis=1)
         # A leaf at depth l < max_depth is reached through its always-left descendant.
         heap = np.arange(2 * num_internal + 1)
