@@ -213,7 +213,8 @@ def fig8_traversals(
     ``reference_label`` names the reference task (e.g. its factor values)."""
     paths = np.asarray(paths)
     num_codes, steps = paths.shape[:2]
-    fig, axes = plots.new_figure(num_codes, steps, panel_inches=1.35)
+    # Every panel shows the same canvas square, so only the outer panels carry tick labels.
+    fig, axes = plots.new_figure(num_codes, steps, panel_inches=1.35, margins=(0.8, 0.1, 0.3, 0.75))
     for l in range(num_codes):
         active = kl[l] >= inactive_kl
         for s in range(steps):
@@ -227,7 +228,7 @@ def fig8_traversals(
                 axis_labels=False,
                 color=None if active else "0.6",
             )
-            ax.tick_params(labelsize=5)
+            ax.tick_params(labelsize=5, labelbottom=l == num_codes - 1, labelleft=s == 0)
             if l == 0:
                 ax.set_title(f"z = {values[s]:+.2g}", fontsize=7)
             if s == 0:

@@ -34,9 +34,29 @@ def seed_std(v) -> float:
     return float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
 
 
-def new_figure(rows: int, cols: int, panel_inches: float = 2.6, **subplot_kw):
-    """A Figure with a [rows, cols] grid of axes (always a 2-D array of Axes)."""
-    fig = Figure(figsize=(panel_inches * cols, panel_inches * rows), layout="constrained")
+def new_figure(rows: int, cols: int, panel_inches: float = 2.6, margins=None, **subplot_kw):
+    """A Figure with a [rows, cols] grid of axes (always a 2-D array of Axes).
+
+    margins: None lays the figure out with matplotlib's constrained layout (which sizes
+    every label, seconds for a grid of ~100 panels); or (left, right, bottom, top) in
+    inches around a grid of panels set close together, for grids whose inner panels have
+    no tick labels (e.g. Fig. 8), drawn several times faster.
+    """
+    size = (panel_inches * cols, panel_inches * rows)
+    if margins is None:
+        fig = Figure(figsize=size, layout="constrained")
+    else:
+        left, right, bottom, top = margins
+        width, height = size[0] + left + right, size[1] + bottom + top
+        fig = Figure(figsize=(width, height))
+        fig.subplots_adjust(
+            left=left / width,
+            right=1 - right / width,
+            bottom=bottom / height,
+            top=1 - top / height,
+            wspace=0.15,
+            hspace=0.08,
+        )
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False, **subplot_kw)
     return fig, axes
