@@ -417,7 +417,7 @@ def summarize(result) -> list[dict]:
             "task_purity": [float(v) for v in r["purity"][m]],
             "task_leakage_mm": [_finite(v) for v in r["leakage_mm"][m]],
             "task_leakage_deg": [_finite(v) for v in r["leakage_deg"][m]],
-            "task_controls": [_factor_name(c) for c in controls],
+            "task_controls": [factor_name(c) for c in controls],
             "task_change": [_change_dict(c) for c in np.asarray(r["change"][m])],
         }
         if "readback" in r:
@@ -441,7 +441,7 @@ def summarize(result) -> list[dict]:
                     "task_ring_median_leakage_deg": _finite(r["ring_median_leakage_deg"][m]),
                     "task_ring_valid": bool(r["ring_valid"][m]),
                     "task_ring_pair": [int(v) for v in r["ring_pair"][m]],
-                    "task_ring_controls": _factor_name(np.asarray(r["ring_controls"][m])[-1]),
+                    "task_ring_controls": factor_name(np.asarray(r["ring_controls"][m])[-1]),
                     "task_ring_purity": float(np.asarray(r["ring_purity"][m])[-1]),
                     "task_ring_leakage_mm": _finite(np.asarray(r["ring_leakage_mm"][m])[-1]),
                     "task_ring_leakage_scale_pct": _finite(
@@ -455,8 +455,8 @@ def summarize(result) -> list[dict]:
     return out
 
 
-def _factor_name(index) -> str | None:
-    """A factor index -> its name (None for -1: controls nothing)."""
+def factor_name(index) -> str | None:
+    """A factor index -> its name (None for -1: controls nothing; also the figures' rule)."""
     return factor_grid.FACTOR_NAMES[int(index)] if int(index) >= 0 else None
 
 

@@ -17,7 +17,7 @@ import os
 import numpy as np
 from matplotlib.figure import Figure
 
-from dvae_jax import factor_grid, plots, task_space
+from dvae_jax import plots, task_space
 
 _LABELS = (
     "shape (index)",
@@ -53,7 +53,7 @@ def _ring_row(ring):
 
 def _controls_text(controls: int, purity) -> str:
     """ "→ <factor> (purity p)" of a row's label ("nothing" for -1)."""
-    what = factor_grid.FACTOR_NAMES[controls] if controls >= 0 else "nothing"
+    what = task_space.factor_name(controls) or "nothing"
     return f"→ {what} (purity {float(purity):.2f})"
 
 

@@ -20,7 +20,7 @@ import time
 import jax
 import numpy as np
 
-from experiments.bench_metrics import synthetic_codes
+from experiments.bench_metrics import dci_points, synthetic_codes
 
 SIZES = (4, 6, 40, 32, 32)
 CODES = ("disentangled", "rotated")
@@ -28,12 +28,10 @@ CODES = ("disentangled", "rotated")
 
 def make_inputs(path, num_train=10000, num_test=5000, seed=0):
     from dvae_jax import metrics
-    from dvae_jax.metrics import utils
 
-    key = jax.random.key(seed)
-    k_train, k_test = jax.random.split(jax.random.fold_in(key, 1))
-    f_train = np.asarray(utils.sample_factors(k_train, num_train, SIZES))
-    f_test = np.asarray(utils.sample_factors(k_test, num_test, SIZES))
+    f_train, f_test = (
+        np.asarray(f) for f in dci_points(jax.random.key(seed), SIZES, num_train, num_test)
+    )
     out = {"f_train": f_train, "f_test": f_test}
     for label in CODES:
         codes = synthetic_codes(SIZES, 10, 0.1, label == "rotated", seed)

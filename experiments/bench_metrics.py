@@ -39,6 +39,16 @@ def synthetic_codes(sizes, num_codes, noise, rotate, seed):
     return np.concatenate([z, extra], axis=1).astype(np.float32)
 
 
+def dci_points(key, sizes, num_train, num_test):
+    """The factor samples [num_train, K], [num_test, K] that ``run_metric``'s DCI draws
+    (metric 1 of ``METRIC_NAMES``, so ``fold_in(key, 1)``), for fits on the same points."""
+    k_train, k_test = jax.random.split(jax.random.fold_in(key, 1))
+    return (
+        utils.sample_factors(k_train, num_train, sizes),
+        utils.sample_factors(k_test, num_test, sizes),
+    )
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sizes", default="4,6,40,32,32")
@@ -73,10 +83,7 @@ def main():
             print(f"{label:12s} {name:10s} {seconds:7.2f} s ({cpu:.1f} s CPU)  {out}", flush=True)
         rows.append((label, "total", total, float("nan"), {}))
         if not args.skip_sklearn:
-            # The same points as ours: run_metric's DCI draws with fold_in(key, 1).
-            k_train, k_test = jax.random.split(jax.random.fold_in(key, 1))
-            f_train = utils.sample_factors(k_train, args.num_train, sizes)
-            f_test = utils.sample_factors(k_test, args.num_test, sizes)
+            f_train, f_test = dci_points(key, sizes, args.num_train, args.num_test)
             z_train, z_test = represent(f_train), represent(f_test)
             start, cpu = time.perf_counter(), time.process_time()
             ref = metrics.dci(z_train, f_train, z_test, f_test, classifier="sklearn")
