@@ -323,9 +323,14 @@ def evaluate_workdir(config, workdir: str, trained=None) -> dict:
     model, params, models_table = trained or checkpoint.load_trained(config, workdir)
     encode_fn, decode_fn = dec_lib.model_fns(model)
     logging.info("evaluating %d models in %s", len(models_table), workdir)
+    warm = None
+    if config.eval.iso_executed:  # its compile overlaps the stages before it
+        batch = replay_models.executed_batch_size(config, len(models_table), len(test_idx))
+        warm = replay_models.start_replayer(config, robot, batch, dataset.joints.shape[1])
     report, ctx = evaluate_models(
         config, encode_fn, decode_fn, params, models_table, dataset, test_idx
     )
+    ctx.replayer = warm
     if config.eval.iso_executed:
         replay_models.add_iso_executed(report, config, ctx)
     if config.eval.replay:

@@ -1,10 +1,11 @@
 """Physical validation of trained models: --mode=replay on a trained workdir, executed ISO.
 
 Every replay here runs in chunks of 8 tasks at T = 64, so the whole file compiles the MJX
-replay twice (without and with paths). The tests on a trained workdir (configs/tiny.py at
-T = 64, trained once per module, then --mode=replay and --mode=evaluate) and --mode=replay
-on an untrained workdir are marked slow (about 2.5 min on the shared 2-core CPU); the
-default run (executed ISO on a stub codec, the summaries) compiles the replay once.
+replay twice (without and with paths), and once more in chunks of 12 (the warm-up test).
+The tests on a trained workdir (configs/tiny.py at T = 64, trained once per module, then
+--mode=replay and --mode=evaluate) and --mode=replay on an untrained workdir are marked
+slow (about 2.5 min on the shared 2-core CPU); the default run (executed ISO on a stub
+codec, the warm-up, the summaries) compiles the replay twice.
 """
 
 import json
@@ -220,6 +221,39 @@ def test_executed_iso_matches_fk_within_tracking_error():
     row = report["models"][1]
     assert row["accuracy_executed_m"] == pytest.approx(float(np.mean(ex["accuracy"][1])))
     assert row["executed_tracking_error_max_m"] == pytest.approx(float(e[1].max()))
+
+
+def test_warm_replayer_compiles_the_executed_iso_batch_in_advance():
+    """start_replayer compiles exactly the replay iso_executed then runs (no second
+    compile), and the warmed replayer scores as a freshly built one."""
+    config = _config()
+    # A chunk no other test uses: 2 models x 2 tasks x 4 decodings = 16 -> batches of 12.
+    config.replay.chunk_size = 12
+    robot = robot_lib.Scara.from_config(config.robot)
+    dataset = data.build_dataset(config.data, robot)
+    test_idx, _ = _test_rows(config)
+    params = {"bias": jnp.zeros((2, J)), "logvar": jnp.full((2,), -12.0)}
+    table = [{"index": 0, "beta": 1.0, "seed": 0}, {"index": 1, "beta": 5.0, "seed": 0}]
+    batch = replay_models.executed_batch_size(config, len(table), len(test_idx))
+    assert batch == 12
+    future = replay_models.start_replayer(config, robot, batch, T)
+    report, ctx = evaluate.evaluate_models(
+        config, _encode, _decode, params, table, dataset, test_idx
+    )
+    ctx.replayer = future
+    future.result()  # the warm-up's compile is done
+    compiled = replay._replay_batch._cache_size()
+    warm = replay_models.iso_executed(config, ctx)
+    assert replay._replay_batch._cache_size() == compiled  # the warm-up's entry was used
+    ctx.replayer = None  # a fresh build: the same numbers
+    cold = replay_models.iso_executed(config, ctx)
+    for k in ("accuracy", "repeatability", "max_error", "num_ok"):
+        np.testing.assert_array_equal(warm[k], cold[k])
+    # Fewer tasks than the chunk: the batch is M K n itself.
+    config.replay.chunk_size = 8192
+    assert replay_models.executed_batch_size(config, 3, len(test_idx)) == 3 * 2 * 4
+    config.eval.iso_executed_tasks = 0  # every ISO task (all 8 test tasks here)
+    assert replay_models.executed_batch_size(config, 1, len(test_idx)) == 8 * 4
 
 
 def test_group_stats_status_counts_each_task_once():

@@ -20,6 +20,7 @@ T waypoints, J joints; metres, radians.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import math
 
@@ -32,7 +33,7 @@ from dvae_jax import data, factor_grid, model_grid
 from dvae_jax import decoding as dec_lib
 from dvae_jax import report as report_lib
 from dvae_jax import robot as robot_lib
-from dvae_jax.replay.physics import Replayer, build_replayer, replay_tasks
+from dvae_jax.replay.physics import Replayer, build_replayer, replay_batch, replay_tasks
 from dvae_jax.replay.summary import group_stats, summarize
 
 
@@ -185,10 +186,46 @@ def replay_trained_models(config, trained, rp: Replayer, dataset, test_idx):
 
 def evaluation_replayer(config, ctx) -> Replayer:
     """The MJX replayer of an evaluation, built (and its replay compiled) once: kept in
-    ``ctx.replayer`` for every later replay of the same evaluation."""
+    ``ctx.replayer`` for every later replay of the same evaluation (a
+    :func:`start_replayer` future there is waited for)."""
     if getattr(ctx, "replayer", None) is None:
         ctx.replayer = build_replayer(config.replay, ctx.robot)
+    elif isinstance(ctx.replayer, concurrent.futures.Future):
+        ctx.replayer = ctx.replayer.result()
     return ctx.replayer
+
+
+def executed_batch_size(config, num_models: int, num_test: int) -> int:
+    """Trajectories per jitted replay call of :func:`iso_executed`: M K n, at most
+    ``replay.chunk_size`` (K from the test-set size as ``decoding.select_tasks`` picks)."""
+    ev = config.eval
+    iso = num_test if ev.num_test_tasks <= 0 else min(int(ev.num_test_tasks), num_test)
+    k = iso if ev.iso_executed_tasks <= 0 else min(int(ev.iso_executed_tasks), iso)
+    return max(1, min(int(config.replay.chunk_size), num_models * k * int(ev.num_decodings)))
+
+
+def start_replayer(config, robot, batch: int, num_waypoints: int) -> concurrent.futures.Future:
+    """Builds the evaluation's replayer and compiles its replay in a background thread.
+
+    The compile (MJX's step traced and compiled by XLA: ~10 s on this CPU and on the H100)
+    then overlaps the evaluation's other stages instead of following them. It replays
+    ``batch`` copies of the resting pose ([batch, T, J], return_paths=True: the shapes
+    of :func:`iso_executed`'s calls), which fills jax.jit's cache for those calls.
+
+    Returns:
+      a Future of the Replayer; :func:`evaluation_replayer` waits for it.
+    """
+
+    def build():
+        rp = build_replayer(config.replay, robot)
+        rest = jnp.broadcast_to(rp.params.q_rest, (batch, num_waypoints, robot_lib.NUM_JOINTS))
+        jax.block_until_ready(replay_batch(rp, rest, return_paths=True))
+        return rp
+
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="replayer")
+    future = pool.submit(build)
+    pool.shutdown(wait=False)
+    return future
 
 
 @functools.partial(jax.jit, static_argnames="robot")
