@@ -34,13 +34,21 @@ def seed_std(v) -> float:
     return float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
 
 
-def new_figure(rows: int, cols: int, panel_inches: float = 2.6, margins=None, **subplot_kw):
+def new_figure(
+    rows: int,
+    cols: int,
+    panel_inches: float = 2.6,
+    margins=None,
+    spacing=(0.15, 0.08),
+    **subplot_kw,
+):
     """A Figure with a [rows, cols] grid of axes (always a 2-D array of Axes).
 
     margins: None lays the figure out with matplotlib's constrained layout (which sizes
     every label, seconds for a grid of ~100 panels); or (left, right, bottom, top) in
-    inches around a grid of panels set close together, for grids whose inner panels have
-    no tick labels (e.g. Fig. 8), drawn several times faster.
+    inches around the grid of panels, drawn several times faster. spacing: (wspace,
+    hspace) between panels, as fractions of a panel (with margins only): the default
+    sets them close together, for grids whose inner panels have no tick labels (Fig. 8).
     """
     size = (panel_inches * cols, panel_inches * rows)
     if margins is None:
@@ -54,8 +62,8 @@ def new_figure(rows: int, cols: int, panel_inches: float = 2.6, margins=None, **
             right=1 - right / width,
             bottom=bottom / height,
             top=1 - top / height,
-            wspace=0.15,
-            hspace=0.08,
+            wspace=spacing[0],
+            hspace=spacing[1],
         )
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False, **subplot_kw)

@@ -91,7 +91,15 @@ def task_traversal_figure(
     if ring is not None and bool(ring["valid"]):
         rows.append(_ring_row(ring))
     num_factors = curves.shape[-1]
-    fig, axes = plots.new_figure(max(len(rows), 1), num_factors, panel_inches=2.2)
+    # Fixed margins (constrained layout took ~half of this figure's time): room on the
+    # left for the two-line row labels, between panels for each panel's own y ticks.
+    fig, axes = plots.new_figure(
+        max(len(rows), 1),
+        num_factors,
+        panel_inches=2.2,
+        margins=(0.85, 0.1, 0.45, 0.55),
+        spacing=(0.25, 0.22),
+    )
     if not rows:
         for ax in axes[0]:
             ax.set_axis_off()
@@ -114,7 +122,8 @@ def task_traversal_figure(
             if r == len(rows) - 1 or x_label != rows[r + 1][4]:
                 ax.set_xlabel(x_label, fontsize=7)
         axes[r, 0].set_ylabel(label, fontsize=7)
-    fig.suptitle(f"Traversals read back in task space {title}".strip(), fontsize=9)
+    top = 1.0 - 0.1 / fig.get_figheight()  # 0.1 in below the edge, above the column titles
+    fig.suptitle(f"Traversals read back in task space {title}".strip(), fontsize=9, y=top)
     return fig
 
 
