@@ -91,7 +91,7 @@ def task_traversal_figure(
     if ring is not None and bool(ring["valid"]):
         rows.append(_ring_row(ring))
     num_factors = curves.shape[-1]
-    # Fixed margins (constrained layout took ~half of this figure's time): room on the
+    # Fixed margins (constrained layout took a third of this figure's time): room on the
     # left for the two-line row labels, between panels for each panel's own y ticks.
     fig, axes = plots.new_figure(
         max(len(rows), 1),
