@@ -52,10 +52,15 @@ def model_fns(model):
     return encode_fn, decode_fn
 
 
+def num_selected(num_available: int, num: int) -> int:
+    """How many tasks :func:`select_tasks` returns from ``num_available`` (all when num <= 0)."""
+    return num_available if num <= 0 else min(int(num), num_available)
+
+
 def select_tasks(test_idx, num: int, key) -> np.ndarray:
     """A seeded subset of ``num`` test indices (all when num <= 0), sorted: -> [N] int32."""
     test_idx = np.asarray(test_idx, np.int32)
-    if num <= 0 or num >= len(test_idx):
+    if num_selected(len(test_idx), num) == len(test_idx):
         return test_idx
     pick = np.asarray(jax.random.permutation(key, len(test_idx)))[:num]
     return np.sort(test_idx[pick])

@@ -33,7 +33,13 @@ from dvae_jax import data, factor_grid, model_grid
 from dvae_jax import decoding as dec_lib
 from dvae_jax import report as report_lib
 from dvae_jax import robot as robot_lib
-from dvae_jax.replay.physics import Replayer, build_replayer, replay_batch, replay_tasks
+from dvae_jax.replay.physics import (
+    Replayer,
+    batch_length,
+    build_replayer,
+    replay_batch,
+    replay_tasks,
+)
 from dvae_jax.replay.summary import group_stats, summarize
 
 
@@ -197,11 +203,11 @@ def evaluation_replayer(config, ctx) -> Replayer:
 
 def executed_batch_size(config, num_models: int, num_test: int) -> int:
     """Trajectories per jitted replay call of :func:`iso_executed`: M K n, at most
-    ``replay.chunk_size`` (K from the test-set size as ``decoding.select_tasks`` picks)."""
+    ``replay.chunk_size`` (K tasks of the ISO tasks, themselves picked from the test set)."""
     ev = config.eval
-    iso = num_test if ev.num_test_tasks <= 0 else min(int(ev.num_test_tasks), num_test)
-    k = iso if ev.iso_executed_tasks <= 0 else min(int(ev.iso_executed_tasks), iso)
-    return max(1, min(int(config.replay.chunk_size), num_models * k * int(ev.num_decodings)))
+    iso = dec_lib.num_selected(num_test, ev.num_test_tasks)
+    k = dec_lib.num_selected(iso, ev.iso_executed_tasks)
+    return batch_length(num_models * k * int(ev.num_decodings), config.replay.chunk_size)
 
 
 def start_replayer(config, robot, batch: int, num_waypoints: int) -> concurrent.futures.Future:

@@ -263,6 +263,11 @@ def replay_batch(rp: Replayer, joints, return_paths: bool = False) -> ReplayResu
     )
 
 
+def batch_length(num_tasks: int, chunk_size: int) -> int:
+    """Tasks per jitted call of :func:`replay_tasks` (its compiled batch shape)."""
+    return max(1, min(int(chunk_size), num_tasks))
+
+
 def replay_tasks(
     rp: Replayer, joints, chunk_size: int, return_paths: bool = False, log_every_s: float = 10.0
 ) -> dict[str, np.ndarray]:
@@ -280,7 +285,7 @@ def replay_tasks(
     n, t = joints.shape[0], joints.shape[1]
     if n == 0:
         raise ValueError("replay_tasks: no tasks.")
-    chunk_size = max(1, min(int(chunk_size), n))
+    chunk_size = batch_length(n, chunk_size)
     num_chunks = math.ceil(n / chunk_size)
     steps_per_task = (t - 1) * rp.substeps
     parts, pending = [], None
