@@ -174,7 +174,11 @@ def fig7_reconstructions(
     is visible at a glance; the title gives the task's position.
     """
     rows, cols = len(originals), max(1, max(len(r) for r in originals))
-    fig, axes = plots.new_figure(rows, cols, panel_inches=2.4)
+    # Fixed margins (room for the two-line suptitle and the row labels; each panel has its
+    # own zoom, so its own ticks): constrained layout was a third of this figure's time.
+    fig, axes = plots.new_figure(
+        rows, cols, panel_inches=2.4, margins=(0.85, 0.1, 0.45, 0.75), spacing=(0.3, 0.3)
+    )
     for r in range(rows):
         for c in range(cols):
             ax = axes[r, c]
@@ -213,7 +217,7 @@ def fig8_traversals(
     ``reference_label`` names the reference task (e.g. its factor values)."""
     paths = np.asarray(paths)
     num_codes, steps = paths.shape[:2]
-    # Every panel shows the same canvas square, so only the outer panels carry tick labels.
+    # Every panel shows the same canvas square, so only the outer panels carry ticks.
     fig, axes = plots.new_figure(num_codes, steps, panel_inches=1.35, margins=(0.8, 0.1, 0.3, 0.75))
     for l in range(num_codes):
         active = kl[l] >= inactive_kl
@@ -227,8 +231,10 @@ def fig8_traversals(
                 mark_start=active,
                 axis_labels=False,
                 color=None if active else "0.6",
+                grid=False,
             )
-            ax.tick_params(labelsize=5, labelbottom=l == num_codes - 1, labelleft=s == 0)
+            plots.sparse_canvas_ticks(ax, half_width, l == num_codes - 1, s == 0)
+            ax.tick_params(labelsize=5)
             if l == 0:
                 ax.set_title(f"z = {values[s]:+.2g}", fontsize=7)
             if s == 0:
@@ -250,7 +256,10 @@ def fig9_xy(commanded, samples, mean, accuracy, repeatability, labels, path, tit
     accuracy, repeatability [B] m."""
     commanded, samples, mean = (np.asarray(a) * 1e3 for a in (commanded, samples, mean))
     b, t = commanded.shape[:2]
-    fig, axes = plots.new_figure(b, 2, panel_inches=3.0)
+    # Fixed margins, with room between panels for every panel's own labels.
+    fig, axes = plots.new_figure(
+        b, 2, panel_inches=3.0, margins=(0.8, 0.15, 0.5, 0.65), spacing=(0.3, 0.35)
+    )
     k = np.arange(t)
     for i in range(b):
         for j, axis in enumerate(("x", "y")):
@@ -280,7 +289,7 @@ def fig9_xy(commanded, samples, mean, accuracy, repeatability, labels, path, tit
                 )
             if i == 0 and j == 1:
                 ax.legend(fontsize=6)
-    fig.suptitle(f"Pen-tip x and y over time {title}")
+    fig.suptitle(f"Pen-tip x and y over time {title}", y=1.0 - 0.1 / fig.get_figheight())
     return plots.save_figure(fig, path)
 
 

@@ -88,6 +88,7 @@ def draw_canvas_paths(
     labels=None,
     color: str | None = None,
     axis_labels: bool = True,
+    grid: bool = True,
 ):
     """Draws pen paths on the square drawing canvas.
 
@@ -103,6 +104,8 @@ def draw_canvas_paths(
       labels: optional N legend labels.
       color: one colour for every path (default: blue for one path, a colour cycle else).
       axis_labels: label x and y with units.
+      grid: matplotlib's grid at the tick positions (``sparse_canvas_ticks`` draws a
+        cheaper one for grids of many panels).
     """
     paths = np.asarray(paths, dtype=np.float64)
     paths = paths[None] if paths.ndim == 2 else paths
@@ -135,7 +138,8 @@ def draw_canvas_paths(
     ax.set_xlim(-1.05 * h, 1.05 * h)
     ax.set_ylim(-1.05 * h, 1.05 * h)
     ax.set_aspect("equal")
-    ax.grid(True, lw=0.3, alpha=0.5)
+    if grid:
+        ax.grid(True, lw=0.3, alpha=0.5)
     if axis_labels:
         ax.set_xlabel("x (canvas units)")
         ax.set_ylabel("y (canvas units)")
@@ -144,6 +148,24 @@ def draw_canvas_paths(
     if labels is not None:
         ax.legend(fontsize=6, loc="upper right")
     return ax
+
+
+def sparse_canvas_ticks(ax, half_width: float, label_x: bool, label_y: bool) -> None:
+    """Grid lines at -h/2, 0 and h/2 of a canvas panel (h = half_width) drawn as one line,
+    and tick labels there only on the axes asked for (no ticks on the others).
+
+    For figures of many panels that share one canvas square (Fig. 8): matplotlib builds
+    each tick as four artists, so 90 panels with its default ~5 ticks per axis spend more
+    time on ticks than on the paths; this keeps the look at a fraction of the cost.
+    """
+    h = float(half_width)
+    ticks = np.array([-h / 2, 0.0, h / 2])
+    along = np.tile([-1.05 * h, 1.05 * h, np.nan], 3)  # three segments, NaN-separated
+    across = np.repeat(ticks, 3)
+    x, y = np.concatenate([along, across]), np.concatenate([across, along])
+    ax.plot(x, y, color="0.69", lw=0.3, alpha=0.5, zorder=0)
+    ax.set_xticks(ticks if label_x else [])
+    ax.set_yticks(ticks if label_y else [])
 
 
 def canvas_grid_figure(

@@ -16,6 +16,7 @@ import os
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from dvae_jax import plots, task_space
 
@@ -112,9 +113,14 @@ def task_traversal_figure(
             ax.plot(x, np.median(drawn[:, :, k], axis=1), color=_MEDIAN_COLOR, lw=1.8)
             if c == k:
                 ax.set_facecolor(_CONTROLLED_FACE)
+            # At most ~4 ticks an axis: matplotlib builds each tick as four artists, and
+            # its default ~7 made the ticks half of this figure's drawing time.
+            ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
             if k == task_space.K_SHAPE and shape_names is not None:
                 ax.set_yticks(range(len(shape_names)), shape_names, fontsize=6)
                 ax.set_ylim(-0.5, len(shape_names) - 0.5)
+            else:
+                ax.yaxis.set_major_locator(MaxNLocator(nbins=4))
             ax.grid(True, lw=0.3, alpha=0.5)
             ax.tick_params(labelsize=6)
             if r == 0:
