@@ -123,10 +123,16 @@ def sample_decodings(encode_fn, decode_fn, params, x, keys, num_decodings: int):
       (x_samples [B, n, T, J] normalised, μ [B, L], log σ² [B, L]).
     """
     mu, logvar = encode_fn(params, x)
-    eps = jax.vmap(lambda k: jax.random.normal(k, (num_decodings, mu.shape[-1]), mu.dtype))(keys)
-    z = mu[:, None] + jnp.exp(0.5 * logvar)[:, None] * eps
+    z = sample_codes(mu, logvar, keys, num_decodings)
     xs = decode_fn(params, z.reshape(-1, mu.shape[-1]))
     return xs.reshape(x.shape[0], num_decodings, *x.shape[1:]), mu, logvar
+
+
+def sample_codes(mu, logvar, keys, num_decodings: int):
+    """z = μ + σ ε, n codes per task with ε from the task's own key: μ, log σ² [B, L],
+    keys [B] -> [B, n, L]."""
+    eps = jax.vmap(lambda k: jax.random.normal(k, (num_decodings, mu.shape[-1]), mu.dtype))(keys)
+    return mu[:, None] + jnp.exp(0.5 * logvar)[:, None] * eps
 
 
 def decode_mean(encode_fn, decode_fn, params, x):

@@ -318,20 +318,29 @@ def figure_arrays_fn(ctx, cfg_data, n: int):
     def arrays(params, m, joints, rows7, ref_row, rows9, values, key):
         p = jax.tree.map(lambda a: a[m], params)  # inside the jit: no per-leaf compiles
         x7, x9, x_ref = joints[rows7], joints[rows9], joints[ref_row][None]
-        mu_ref = ctx.encode_fn(p, x_ref)[0][0]
-        z = decoding.traversal_codes(mu_ref, values.astype(mu_ref.dtype))
-        trav = ctx.decode_fn(p, z.reshape(-1, z.shape[-1])).reshape(*z.shape[:2], *x7.shape[1:])
-        xs, _, _ = decoding.sample_decodings(
-            ctx.encode_fn, ctx.decode_fn, p, x9, decoding.task_keys(key, rows9), n
+        b7, b9 = x7.shape[0], x9.shape[0]
+        # One encoder and one decoder pass over every row the figures need: each pass is
+        # its own convolution graph for XLA; four of each took 1.5x as long to compile
+        # (quick.py on a 2-core CPU: 3.7 s against 2.4 s).
+        mu, logvar = ctx.encode_fn(p, jnp.concatenate([x_ref, x7, x9]))
+        mu7, mu9 = mu[1 : 1 + b7], mu[1 + b7 :]
+        trav_z = decoding.traversal_codes(mu[0], values.astype(mu.dtype))  # [L, S, L]
+        keys9 = decoding.task_keys(key, rows9)
+        z9 = decoding.sample_codes(mu9, logvar[1 + b7 :], keys9, n)  # [B9, n, L]
+        z = jnp.concatenate(
+            [trav_z.reshape(-1, mu.shape[-1]), mu7, mu9, z9.reshape(-1, mu.shape[-1])]
         )
+        dec = ctx.decode_fn(p, z)
+        num_trav = trav_z.shape[0] * trav_z.shape[1]
+        trav, dec = dec[:num_trav].reshape(*trav_z.shape[:2], *x7.shape[1:]), dec[num_trav:]
         return {
             "orig7": canvas(x7),
-            "dec7": canvas(decoding.decode_mean(ctx.encode_fn, ctx.decode_fn, p, x7)),
+            "dec7": canvas(dec[:b7]),
             "trav": canvas(trav),
             "ref8": canvas(x_ref)[0],
             "cmd9": xy(x9),
-            "mean9": xy(decoding.decode_mean(ctx.encode_fn, ctx.decode_fn, p, x9)),
-            "samples9": xy(xs),
+            "mean9": xy(dec[b7 : b7 + b9]),
+            "samples9": xy(dec[b7 + b9 :].reshape(b9, n, *x9.shape[1:])),
         }
 
     return jax.jit(arrays)

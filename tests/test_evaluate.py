@@ -251,6 +251,34 @@ def test_figures_write_pngs(setup, tmp_path):
     np.testing.assert_allclose(curves[1.0][1], [0.01, 0.03, 0.05])
     np.testing.assert_allclose(curves[1.0][0], [0.1, 0.3, 0.5])
 
+    # The figure arrays' single encoder and decoder pass equals the per-figure passes
+    # (canvas units and m, to float32 rounding of a different batch).
+    n, key = int(config.eval.num_decodings), jax.random.key(3)
+    rows7, rows9, ref_row = np.asarray(test_idx[:3]), np.asarray(test_idx[3:5]), int(test_idx[5])
+    values = np.linspace(-2.0, 2.0, 3, dtype=np.float32)
+    arrays_fn = figures.figure_arrays_fn(ctx, config.data, n)
+    got = arrays_fn(params, 1, dataset.joints, rows7, ref_row, rows9, values, key)
+    p1 = {"A": params["A"][1]}
+    x7, x9 = dataset.joints[rows7], dataset.joints[rows9]
+    mu_ref = enc(p1, dataset.joints[ref_row][None])[0][0]
+    trav = dec(p1, decoding.traversal_codes(mu_ref, jnp.asarray(values)).reshape(-1, 3))
+    xs, _, _ = decoding.sample_decodings(enc, dec, p1, x9, decoding.task_keys(key, rows9), n)
+
+    def canvas(x):
+        return data.robot_to_canvas(data.joints_to_paths(x, robot), config.data)
+
+    def xy(x):
+        return data.joints_to_paths(x, robot)[..., :2]
+
+    want = {
+        "dec7": canvas(decoding.decode_mean(enc, dec, p1, x7)),
+        "trav": canvas(trav).reshape(3, 3, T, 2),
+        "mean9": xy(decoding.decode_mean(enc, dec, p1, x9)),
+        "samples9": xy(xs),
+    }
+    for k, v in want.items():
+        np.testing.assert_allclose(got[k], v, rtol=1e-4, atol=1e-3, err_msg=k)  # float32 rounding
+
 
 @pytest.mark.slow
 def test_tiny_training_run_end_to_end(tmp_path):
