@@ -175,7 +175,7 @@ def fig7_reconstructions(
     """
     rows, cols = len(originals), max(1, max(len(r) for r in originals))
     # Fixed margins (room for the two-line suptitle and the row labels; each panel has its
-    # own zoom, so its own ticks): constrained layout was a third of this figure's time.
+    # own zoom, so its own ticks): constrained layout was ~40 % of this figure's time.
     fig, axes = plots.new_figure(
         rows, cols, panel_inches=2.4, margins=(0.85, 0.1, 0.45, 0.75), spacing=(0.3, 0.3)
     )

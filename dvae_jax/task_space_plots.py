@@ -114,7 +114,7 @@ def task_traversal_figure(
             if c == k:
                 ax.set_facecolor(_CONTROLLED_FACE)
             # At most ~4 ticks an axis: matplotlib builds each tick as four artists, and
-            # its default ~7 made the ticks half of this figure's drawing time.
+            # with its default ~7 building them was ~40 % of this figure's time (a profile).
             ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
             if k == task_space.K_SHAPE and shape_names is not None:
                 ax.set_yticks(range(len(shape_names)), shape_names, fontsize=6)
