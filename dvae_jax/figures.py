@@ -323,24 +323,24 @@ def figure_arrays_fn(ctx, cfg_data, n: int):
         # its own convolution graph for XLA; four of each took 1.5x as long to compile
         # (quick.py on a 2-core CPU: 3.7 s against 2.4 s).
         mu, logvar = ctx.encode_fn(p, jnp.concatenate([x_ref, x7, x9]))
-        mu7, mu9 = mu[1 : 1 + b7], mu[1 + b7 :]
+        mu7, mu9 = mu[1 : 1 + b7], mu[1 + b7 :]  # rows after the reference task's
         trav_z = decoding.traversal_codes(mu[0], values.astype(mu.dtype))  # [L, S, L]
         keys9 = decoding.task_keys(key, rows9)
         z9 = decoding.sample_codes(mu9, logvar[1 + b7 :], keys9, n)  # [B9, n, L]
         z = jnp.concatenate(
             [trav_z.reshape(-1, mu.shape[-1]), mu7, mu9, z9.reshape(-1, mu.shape[-1])]
         )
-        dec = ctx.decode_fn(p, z)
-        num_trav = trav_z.shape[0] * trav_z.shape[1]
-        trav, dec = dec[:num_trav].reshape(*trav_z.shape[:2], *x7.shape[1:]), dec[num_trav:]
+        dec = ctx.decode_fn(p, z)  # rows in z's order: traversals, μ7, μ9, samples of x9
+        t7 = trav_z.shape[0] * trav_z.shape[1]  # the first row after the traversals
+        t9 = t7 + b7
         return {
             "orig7": canvas(x7),
-            "dec7": canvas(dec[:b7]),
-            "trav": canvas(trav),
+            "dec7": canvas(dec[t7:t9]),
+            "trav": canvas(dec[:t7].reshape(*trav_z.shape[:2], *x7.shape[1:])),
             "ref8": canvas(x_ref)[0],
             "cmd9": xy(x9),
-            "mean9": xy(dec[b7 : b7 + b9]),
-            "samples9": xy(dec[b7 + b9 :].reshape(b9, n, *x9.shape[1:])),
+            "mean9": xy(dec[t9 : t9 + b9]),
+            "samples9": xy(dec[t9 + b9 :].reshape(b9, n, *x9.shape[1:])),
         }
 
     return jax.jit(arrays)
