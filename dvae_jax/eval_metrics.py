@@ -32,6 +32,7 @@ N tasks or samples, L codes, K factors, S traversal values.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -217,7 +218,8 @@ def cyclic_scores(encode_fn, params, joints, sizes, key, num_points, codes=None,
     """The cyclic orientation score of every model on MIG's sample (``summarize``d).
 
     Args:
-      key: the suite's key (MIG's points: ``sampling.mig_points`` of its metric key);
+      key: the suite's key (MIG's points, as ``sampling.mig_points`` of its metric key
+        draws them; drawn here on the host, the same bits, without a compile per shape);
       num_points: MIG's sample size (the suite's ``num_train``); codes: the grid codes
         [M, N_grid, L] if the device suite computed them, else the sample is encoded.
 
@@ -225,16 +227,24 @@ def cyclic_scores(encode_fn, params, joints, sizes, key, num_points, codes=None,
       one dict per model (``cyclic.summarize``), or M empty dicts with fewer than 2 codes.
     """
     sizes = tuple(int(n) for n in sizes)
-    rows, f = sampling.mig_points(sampling.metric_key(key, "mig"), int(num_points), sizes)
-    if codes is None:
-        z = codes_lib.grid_codes(encode_fn, params, joints[rows], batch)
-    else:
-        z = codes[:, rows]
-    if z.shape[-1] < 2:
-        return [{} for _ in range(z.shape[0])]
+    f = metric_utils.sample_factors(sampling.metric_key(key, "mig"), int(num_points), sizes)
+    rows = np.ravel_multi_index(tuple(f.T), sizes)  # C order, as factor_grid's rows
     k = task_space.K_ORIENT
-    out = cyclic.cyclic_score_all_models(z, f[:, k], sizes[k])
+    if codes is None:
+        codes = codes_lib.grid_codes(encode_fn, params, joints, batch, rows=rows)
+        rows = np.arange(len(rows))
+    if codes.shape[-1] < 2:
+        return [{} for _ in range(codes.shape[0])]
+    out = _cyclic_at_rows(codes, np.asarray(rows, np.int32), f[:, k], sizes[k])
     return cyclic.summarize(out, factor_grid.FACTOR_NAMES[k])
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _cyclic_at_rows(codes, rows, factor, num_values: int):
+    """``cyclic_score_all_models`` of codes [M, N_grid, L] at rows [N], the gather in the
+    same compile (an eager gather compiles its own small programs, and on a CPU a compile
+    waits while the executed ISO's replay compiles beside it)."""
+    return cyclic.cyclic_score_all_models(codes[:, rows], factor, num_values)
 
 
 def task_space_metric(

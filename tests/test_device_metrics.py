@@ -280,6 +280,10 @@ def test_grid_codes_equal_per_model_encoding():
     for m in range(3):
         expected = encode_fn({"w": params["w"][m]}, joints)[0]
         np.testing.assert_allclose(out[m], expected, rtol=1e-6, atol=1e-6)
+    rows = np.array([36, 0, 5, 5, 20, 11, 3, 30, 2, 1, 17])  # repeats, any order, 11 > batch
+    picked = codes_lib.grid_codes(encode_fn, params, joints, batch=8, rows=rows)
+    assert picked.shape == (3, len(rows), 5)
+    np.testing.assert_allclose(picked, np.asarray(out)[:, rows], rtol=1e-6, atol=1e-6)
 
 
 @pytest.mark.slow  # the trees' and solvers' compilation: minutes on a 2-core CPU

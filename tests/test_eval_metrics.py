@@ -149,6 +149,25 @@ def test_device_and_host_backends_agree(setup, monkeypatch, budget):
     assert 0.0 < host[0]["mig"] < 1.0 and host[0]["mig"] != host[2]["mig"]  # not degenerate
 
 
+def test_cyclic_scores_read_migs_sample_with_or_without_grid_codes(setup):
+    # Truth: the device sampler's MIG points, encoded and scored directly.
+    config, _, dataset, _, params = setup
+    sizes = factor_grid.factor_sizes(config.data)
+    key = jax.random.key(3)
+    rows, f = sampling.mig_points(sampling.metric_key(key, "mig"), 300, sizes)
+    z = jax.vmap(lambda p: _enc(p, dataset.joints[rows])[0])(params)
+    want = cyclic.summarize(cyclic.cyclic_score_all_models(z, f[:, 2], sizes[2]))
+    codes = jax.vmap(lambda p: _enc(p, dataset.joints)[0])(params)  # the grid codes
+    for given in (None, codes):
+        got = eval_metrics.cyclic_scores(_enc, params, dataset.joints, sizes, key, 300, given)
+        assert len(got) == 3
+        for g, w in zip(got, want, strict=True):
+            assert g["orientation_ring_pair"] == w["orientation_ring_pair"]
+            for k in ("orientation_ring_score", "orientation_single_code"):
+                assert g[k] == pytest.approx(w[k], abs=1e-6), k
+    assert len({round(g["orientation_ring_score"], 6) for g in want}) > 1  # not degenerate
+
+
 def test_report_has_task_space_and_ring_columns(setup, tmp_path):
     config, robot, dataset, test_idx, params = setup
     config = _config()

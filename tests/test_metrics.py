@@ -72,6 +72,26 @@ def test_sampling_is_uniform_and_keyed():
     np.testing.assert_array_equal(f, again)
 
 
+@pytest.mark.parametrize(
+    "shape, maxval",
+    [
+        ((), 2**31 - 1),  # beta-VAE's LogisticRegression seed
+        ((7,), 5),  # a vote's fixed factor
+        ((1000, 5), np.array([4, 6, 40, 32, 32])),  # factor tuples, one bound per factor
+        ((2**16 + 3, 2), np.array([3, 1000])),  # past the smallest padded draw
+    ],
+)
+def test_padded_randint_is_jax_randint_bit_for_bit(shape, maxval):
+    # The metric samplers draw padded to a size class (fewer compiles); the draws must
+    # be the ones jax.random.randint gives for the exact shape, which the device suite's
+    # sampling (and every recorded score) uses.
+    key = jax.random.fold_in(jax.random.key(3), 2)
+    want = np.asarray(jax.random.randint(key, shape, 0, maxval, dtype=np.int32))
+    got = utils.randint(key, shape, maxval)
+    assert got.shape == want.shape and got.dtype == np.int32
+    np.testing.assert_array_equal(got, want)
+
+
 # --- MIG and JEMMIG -------------------------------------------------------------------
 
 

@@ -33,7 +33,7 @@ def beta_vae_features(
     """(features [P, L], labels [P]) of ``num_points`` beta-VAE points."""
     sizes = utils.check_sizes(factor_sizes)
     k_index, k_a, k_b = jax.random.split(key, 3)
-    index = np.asarray(jax.random.randint(k_index, (num_points,), 0, sizes.size))
+    index = utils.randint(k_index, (num_points,), sizes.size)
     rows = num_points * batch_size
     first = utils.sample_factors(k_a, rows, sizes).reshape(num_points, batch_size, -1)
     second = utils.sample_factors(k_b, rows, sizes).reshape(num_points, batch_size, -1)
@@ -75,6 +75,6 @@ def beta_vae(
     kwargs = {"batch_size": batch_size, "represent_batch": represent_batch}
     train_x, train_y = beta_vae_features(represent, factor_sizes, k_train, num_train, **kwargs)
     eval_x, eval_y = beta_vae_features(represent, factor_sizes, k_eval, num_eval, **kwargs)
-    seed = int(jax.random.randint(k_model, (), 0, 2**31 - 1))
+    seed = int(utils.randint(k_model, (), 2**31 - 1))
     train, evaluation = beta_vae_from_features(train_x, train_y, eval_x, eval_y, seed)
     return {"beta_vae": evaluation, "beta_vae_train": train}

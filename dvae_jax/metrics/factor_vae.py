@@ -38,7 +38,7 @@ def factor_vae_votes(
     if batch_size < 2:
         raise ValueError("batch_size must be >= 2 for a ddof=1 variance")
     k_index, k_factors = jax.random.split(key)
-    index = np.asarray(jax.random.randint(k_index, (num_votes,), 0, sizes.size))
+    index = utils.randint(k_index, (num_votes,), sizes.size)
     factors = utils.sample_factors(k_factors, num_votes * batch_size, sizes)
     factors = factors.reshape(num_votes, batch_size, -1)
     fixed = np.arange(sizes.size)[None, None, :] == index[:, None, None]

@@ -4,10 +4,13 @@ Shapes: N points, L code dimensions, K factors, B histogram bins. Information is
 """
 
 import concurrent.futures
+import functools
+import math
 import os
 from collections.abc import Callable, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import sklearn.metrics
 
@@ -106,14 +109,45 @@ def check_sizes(factor_sizes: Sequence[int]) -> np.ndarray:
     return sizes
 
 
+_MIN_DRAW = 1 << 16  # elements of the smallest padded draw of :func:`randint`
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _flat_randint(key, size: int, maxval):
+    return jax.random.randint(key, (size,), 0, maxval, dtype=jnp.int32)
+
+
+def randint(key, shape: Sequence[int], maxval) -> np.ndarray:
+    """``jax.random.randint(key, shape, 0, maxval, dtype=int32)`` as a NumPy array, the
+    same bits, from a few compiles for every shape.
+
+    With JAX's partitionable threefry (its default) element i of a draw depends only on
+    the key, its flat index i and its own maxval, so the first n elements of a longer draw
+    are the draw of n elements: this draws the next power of two of at least 2**16
+    elements and keeps the first n. (One compile per sample shape cost 0.2-0.6 s each on
+    this 2-core CPU, up to 3 s beside another compile; a suite draws 8-10 shapes.)
+
+    Args:
+      key: a JAX key; shape: the draw's shape; maxval: int or array broadcast to
+        ``shape``, exclusive upper bounds (the lower bound is 0).
+    """
+    shape = tuple(int(n) for n in shape)
+    n = math.prod(shape)
+    if n == 0 or not jax.config.jax_threefry_partitionable:
+        return np.asarray(jax.random.randint(key, shape, 0, maxval, dtype=jnp.int32))
+    size = max(_MIN_DRAW, 1 << (n - 1).bit_length())
+    bound = np.ones(size, np.int32)  # the padding's draws are dropped
+    bound[:n] = np.broadcast_to(np.asarray(maxval, np.int32), shape).reshape(-1)
+    return np.asarray(_flat_randint(key, size, bound))[:n].reshape(shape)
+
+
 def sample_factors(key, num: int, factor_sizes: Sequence[int]) -> np.ndarray:
     """[num, K] factor classes, each factor independent and uniform, with replacement.
 
     The library's ``sample_factors`` (one ``randint`` per factor); here from a JAX key.
     """
     sizes = check_sizes(factor_sizes)
-    draws = jax.random.randint(key, (num, sizes.size), 0, sizes)
-    return np.asarray(draws, dtype=np.int64)
+    return randint(key, (num, sizes.size), sizes).astype(np.int64)
 
 
 def represent_batched(represent: Represent, factors, batch: int = 8192) -> np.ndarray:

@@ -11,12 +11,14 @@ import jax
 import jax.numpy as jnp
 
 
-@functools.partial(jax.jit, static_argnums=(0, 3))
-def _grid_codes(encode_fn, params, joints, batch: int):
-    num_rows = joints.shape[0]
+@functools.partial(jax.jit, static_argnums=(0, 4))
+def _grid_codes(encode_fn, params, joints, rows, batch: int):
+    num_rows = joints.shape[0] if rows is None else rows.shape[0]
     num_chunks = -(-num_rows // batch)
     # The last chunk repeats the final row; its codes are cut off below.
     idx = jnp.minimum(jnp.arange(num_chunks * batch), num_rows - 1).reshape(num_chunks, batch)
+    if rows is not None:
+        idx = rows[idx]
 
     def chunk(rows):
         x = joints[rows]
@@ -27,8 +29,8 @@ def _grid_codes(encode_fn, params, joints, batch: int):
     return out[:, :num_rows].astype(jnp.float32)
 
 
-def grid_codes(encode_fn, params, joints, batch: int = 8192):
-    """Encoder means of every grid row for every model.
+def grid_codes(encode_fn, params, joints, batch: int = 8192, rows=None):
+    """Encoder means of every grid row (or of the listed ``rows``) for every model.
 
     Args:
       encode_fn: ``(params, x [B, T, J]) -> (μ, log σ²) [B, L]`` of one model
@@ -38,9 +40,14 @@ def grid_codes(encode_fn, params, joints, batch: int = 8192):
       joints: [N, T, J] normalised joints of the full grid in row order
         (``factor_grid.factors_to_index``), on device.
       batch: grid rows per model per chunk (bounds memory: M · batch rows at once).
+      rows: optional [N'] int rows of ``joints`` to encode (gathered inside the jitted
+        pass, so no eager gather compiles), in their order; None: all rows.
 
     Returns:
-      [M, N, L] float32 codes, on device.
+      [M, N, L] (or [M, N', L]) float32 codes, on device.
     """
-    batch = max(1, min(int(batch), int(joints.shape[0])))
-    return _grid_codes(encode_fn, params, joints, batch)
+    if rows is not None:
+        rows = jnp.asarray(rows, jnp.int32)
+    num_rows = joints.shape[0] if rows is None else rows.shape[0]
+    batch = max(1, min(int(batch), int(num_rows)))
+    return _grid_codes(encode_fn, params, joints, rows, batch)
