@@ -43,7 +43,8 @@ def main():
     rp = replay_models.build_replayer(config.replay, robot)
     rest = jnp.broadcast_to(rp.params.q_rest, (_BATCH, config.data.num_points, 4))
     alone = [_probe(100 + i) for i in range(5)]
-    print("alone: compile", [round(c, 2) for c, _ in alone], "python", [round(p, 3) for _, p in alone])
+    print("alone: compile", [round(c, 2) for c, _ in alone])
+    print("alone: python", [round(p, 3) for _, p in alone])
     t0 = time.time()
     done = {}
 
