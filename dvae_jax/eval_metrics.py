@@ -232,7 +232,7 @@ def cyclic_scores(encode_fn, params, joints, sizes, key, num_points, codes=None,
     k = task_space.K_ORIENT
     if codes is None:
         codes = codes_lib.grid_codes(encode_fn, params, joints, batch, rows=rows)
-        rows = np.arange(len(rows))
+        rows = np.arange(len(rows))  # the codes are the sample's own
     if codes.shape[-1] < 2:
         return [{} for _ in range(codes.shape[0])]
     out = _cyclic_at_rows(codes, np.asarray(rows, np.int32), f[:, k], sizes[k])

@@ -125,7 +125,7 @@ def randint(key, shape: Sequence[int], maxval) -> np.ndarray:
     the key, its flat index i and its own maxval, so the first n elements of a longer draw
     are the draw of n elements: this draws the next power of two of at least 2**16
     elements and keeps the first n. (One compile per sample shape cost 0.2-0.6 s each on
-    this 2-core CPU, up to 3 s beside another compile; a suite draws 8-10 shapes.)
+    a 2-core CPU, seconds while another compile ends; the host suite draws 8 shapes.)
 
     Args:
       key: a JAX key; shape: the draw's shape; maxval: int or array broadcast to

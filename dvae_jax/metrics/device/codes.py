@@ -20,8 +20,8 @@ def _grid_codes(encode_fn, params, joints, rows, batch: int):
     if rows is not None:
         idx = rows[idx]
 
-    def chunk(rows):
-        x = joints[rows]
+    def chunk(chunk_rows):
+        x = joints[chunk_rows]
         return jax.vmap(lambda p: encode_fn(p, x)[0])(params)  # [M, batch, L]
 
     out = jax.lax.map(chunk, idx)  # [C, M, batch, L]
