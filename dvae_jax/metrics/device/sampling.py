@@ -5,8 +5,8 @@ Metric ``name`` samples with ``fold_in(key, METRIC_NAMES.index(name))`` and, ins
 same ``jax.random.split`` and ``randint`` calls as ``run_metric``, ``beta_vae.py`` and
 ``factor_vae.py``; the factor tuples are then mapped to rows of the full grid by
 ``factor_grid.factors_to_index`` (C order, the last factor fastest), where the codes
-of ``codes.grid_codes`` are. ``randint`` is called with an explicit int32 dtype, which
-is what the host gets with 64-bit types off, so the draws are the same with them on.
+of ``codes.grid_codes`` are. ``randint`` is called with an explicit int32 dtype, as the
+host's ``utils.randint`` is, so the draws are the same with 64-bit types on.
 
 Every function is pure and jittable (sizes and counts static). Shapes: N points,
 P points of beta-VAE / votes of FactorVAE, B tuples per point, K factors.
