@@ -13,7 +13,8 @@ JSON.
         --chunk_size=65536 --out=experiments/results/replay_gpu.json
 
 A physics step is one ``mjx.step`` of one task (2 ms of simulated time); a task is
-(T - 1) x substeps of them plus T ``mjx.kinematics`` calls.
+(T - 1) x substeps of them (the replay steps one more held segment, which reads the
+last waypoint's pen tip; it is not counted).
 """
 
 import json

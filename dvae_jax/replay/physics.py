@@ -15,8 +15,12 @@ replay itself is one pure, jitted function of a batch of trajectories:
   command has. ``kv/kp`` alone (DESIGN 7) would leave a lag of ``b qdot / kp``;
 * the arm starts on the first waypoint with the first segment's velocity, so it does not
   lag at t = 0;
-* after each segment ``mjx.kinematics`` refreshes ``site_xpos``: right after
-  ``mjx.step`` it still holds the pen tip of the previous step.
+* the pen tip at waypoint k is read from ``site_xpos`` after the first physics step of
+  segment k: ``mjx.step`` computes the kinematics of the state it starts from before it
+  integrates, so right after a step ``site_xpos`` holds the tip of the previous state.
+  One extra held segment after the last waypoint supplies the last tip (its steps count
+  in no peak or limit). No separate ``mjx.kinematics`` is traced: it was ~1/3 of the
+  replay's trace and XLA compile.
 
 Per task it reports the tracking error of the executed pen tip against the commanded
 path (the FK of the commanded waypoints, compared at the waypoint times), peak joint
@@ -180,34 +184,40 @@ def _replay_one(mx, d0, p: ReplayParams, q_in, *, substeps, site_id, robot, retu
     q = jnp.where(finite, q_in, p.q_rest)
     vel = jnp.diff(q, axis=0) / (substeps * p.dt)  # [T-1, J] segment velocities
     d = d0.replace(qpos=q[0], qvel=vel[0], ctrl=q[0] + p.lead * vel[0])
-    d = mjx.kinematics(mx, d)
-    tip0 = d.site_xpos[site_id]
     fracs = jnp.arange(substeps, dtype=q.dtype) / substeps
     stats0 = (jnp.zeros_like(q[0]), jnp.zeros_like(q[0]), q[0], q[0])
+    # T segments: the T - 1 of the path, then one holding the last waypoint, whose first
+    # step reads the last tip; its steps are left out of the peaks and limits.
+    seg_q0 = q
+    seg_q1 = jnp.concatenate([q[1:], q[-1:]])
+    seg_v = jnp.concatenate([vel, jnp.zeros_like(vel[:1])])
+    counts = jnp.arange(q.shape[0]) < q.shape[0] - 1
 
     def segment(carry, seg):
-        q0, q1, v = seg
+        q0, q1, v, count = seg
+        d, stats = carry
+        qpos_k = d.qpos  # the executed joints at waypoint k
 
         def substep(carry, frac):
-            d, (speed, force, lo, hi) = carry
+            d, stats, tip = carry
             d = mjx.step(mx, d.replace(ctrl=q0 + frac * (q1 - q0) + p.lead * v))
-            stats = (
+            tip = jnp.where(frac == 0, d.site_xpos[site_id], tip)  # the tip at qpos_k
+            speed, force, lo, hi = stats
+            new = (
                 jnp.maximum(speed, jnp.abs(d.qvel)),
                 jnp.maximum(force, jnp.abs(d.actuator_force)),
                 jnp.minimum(lo, d.qpos),
                 jnp.maximum(hi, d.qpos),
             )
-            return (d, stats), None
+            stats = jax.tree.map(lambda a, b: jnp.where(count, a, b), new, stats)
+            return (d, stats, tip), None
 
-        (d, stats), _ = jax.lax.scan(substep, carry, fracs)
-        d = mjx.kinematics(mx, d)
-        return (d, stats), (d.site_xpos[site_id], d.qpos)
+        (d, stats, tip), _ = jax.lax.scan(substep, (d, stats, jnp.zeros(3, q.dtype)), fracs)
+        return (d, stats), (tip, qpos_k)
 
-    (_, (speed, force, lo, hi)), (tips, qpos) = jax.lax.scan(
-        segment, (d, stats0), (q[:-1], q[1:], vel)
+    (_, (speed, force, lo, hi)), (tip, qpos) = jax.lax.scan(
+        segment, (d, stats0), (seg_q0, seg_q1, seg_v, counts)
     )
-    tip = jnp.concatenate([tip0[None], tips])
-    qpos = jnp.concatenate([q[:1], qpos])
     ref_tip = robot_lib.fk(q, robot)
     err = jnp.linalg.norm(tip - ref_tip, axis=-1)  # [T]
     sim_finite = jnp.all(jnp.isfinite(tip)) & jnp.all(jnp.isfinite(force))
