@@ -193,27 +193,25 @@ def _replay_one(mx, d0, p: ReplayParams, q_in, *, substeps, site_id, robot, retu
     seg_v = jnp.concatenate([vel, jnp.zeros_like(vel[:1])])
     counts = jnp.arange(q.shape[0]) < q.shape[0] - 1
 
+    def substep(carry, frac, q0, q1, v):
+        d, (speed, force, lo, hi) = carry
+        d = mjx.step(mx, d.replace(ctrl=q0 + frac * (q1 - q0) + p.lead * v))
+        stats = (
+            jnp.maximum(speed, jnp.abs(d.qvel)),
+            jnp.maximum(force, jnp.abs(d.actuator_force)),
+            jnp.minimum(lo, d.qpos),
+            jnp.maximum(hi, d.qpos),
+        )
+        return (d, stats), d.site_xpos[site_id]
+
     def segment(carry, seg):
         q0, q1, v, count = seg
         d, stats = carry
         qpos_k = d.qpos  # the executed joints at waypoint k
-
-        def substep(carry, frac):
-            d, stats, tip = carry
-            d = mjx.step(mx, d.replace(ctrl=q0 + frac * (q1 - q0) + p.lead * v))
-            tip = jnp.where(frac == 0, d.site_xpos[site_id], tip)  # the tip at qpos_k
-            speed, force, lo, hi = stats
-            new = (
-                jnp.maximum(speed, jnp.abs(d.qvel)),
-                jnp.maximum(force, jnp.abs(d.actuator_force)),
-                jnp.minimum(lo, d.qpos),
-                jnp.maximum(hi, d.qpos),
-            )
-            stats = jax.tree.map(lambda a, b: jnp.where(count, a, b), new, stats)
-            return (d, stats, tip), None
-
-        (d, stats, tip), _ = jax.lax.scan(substep, (d, stats, jnp.zeros(3, q.dtype)), fracs)
-        return (d, stats), (tip, qpos_k)
+        step = functools.partial(substep, q0=q0, q1=q1, v=v)
+        (d, seg_stats), tips = jax.lax.scan(step, (d, stats), fracs)
+        stats = jax.tree.map(lambda a, b: jnp.where(count, a, b), seg_stats, stats)
+        return (d, stats), (tips[0], qpos_k)  # tips[0]: the tip at qpos_k
 
     (_, (speed, force, lo, hi)), (tip, qpos) = jax.lax.scan(
         segment, (d, stats0), (seg_q0, seg_q1, seg_v, counts)
