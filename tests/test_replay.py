@@ -246,3 +246,31 @@ def test_replay_mode_on_a_tiny_grid(tmp_path):
     assert set(on_disk["by_shape"]) == set(config.data.shapes)
     assert all(v["num_ok"] == 2 for v in on_disk["by_shape"].values())
     assert (tmp_path / "figures" / "replay_paths.png").stat().st_size > 0
+
+
+def test_the_stop_after_the_last_waypoint_is_not_part_of_the_task(rp, batch):
+    """The replay steps one held segment past the last waypoint to read its pen tip; the
+    arm braking there must count in no peak and no limit. A θ1 ramp that ends moving,
+    0.002 rad short of the limit: replayed as is, it stays inside the limit with small
+    forces; the same ramp held for 8 waypoints inside the path overshoots by ~4e-3 rad
+    (past the limit) and brakes with ~300 N m."""
+    hi = float(rp.params.limits[0, 1])
+    q_end, hold = hi - 0.002, 8
+
+    def ramp(held):
+        q = np.repeat(batch[0, :1], T, 0)
+        n = T - held
+        q[:n, 0] = np.linspace(q_end - 1.0, q_end, n)
+        q[n:, 0] = q_end
+        return q
+
+    joints = batch.copy()  # the module's batch shape: no new compile
+    joints[0], joints[1] = ramp(0), ramp(hold)
+    res = replay.replay_batch(rp, joints, return_paths=True)
+    moving, held = 0, 1
+    assert not bool(res.executed_out_of_limits[moving]) and bool(res.ok[moving])
+    assert bool(res.executed_out_of_limits[held])
+    assert float(res.peak_force[moving, 0]) < 10.0 < 100.0 < float(res.peak_force[held, 0])
+    speed = 1.0 / ((T - 1) * rp.substeps * float(rp.params.dt))  # rad/s along the ramp
+    np.testing.assert_allclose(float(res.peak_speed[moving, 0]), speed, rtol=0.05)
+    np.testing.assert_allclose(float(res.qpos[moving, -1, 0]), q_end, atol=1e-5)
