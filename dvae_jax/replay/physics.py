@@ -20,7 +20,7 @@ replay itself is one pure, jitted function of a batch of trajectories:
   integrates, so right after a step ``site_xpos`` holds the tip of the previous state.
   One extra held segment after the last waypoint supplies the last tip (its steps count
   in no peak or limit). No separate ``mjx.kinematics`` is traced: it was ~1/3 of the
-  replay's trace and XLA compile.
+  replay's trace and XLA compile (a CPU runs the replay 7-14 % slower this way).
 
 Per task it reports the tracking error of the executed pen tip against the commanded
 path (the FK of the commanded waypoints, compared at the waypoint times), peak joint
