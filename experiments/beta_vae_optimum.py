@@ -24,8 +24,9 @@ from ml_collections import config_flags
 from dvae_jax import data, evaluate, export, factor_grid, models
 from dvae_jax import decoding as dec_lib
 from dvae_jax import robot as robot_lib
-from dvae_jax.metrics import DEFAULTS, METRIC_NAMES, utils
+from dvae_jax.metrics import DEFAULTS, utils
 from dvae_jax.metrics.device import codes as codes_lib
+from dvae_jax.metrics.device import sampling
 from dvae_jax.metrics.device import suite as device_suite
 
 host_beta_vae = importlib.import_module("dvae_jax.metrics.beta_vae")
@@ -47,11 +48,10 @@ def main(argv):
     sizes = tuple(int(n) for n in factor_grid.factor_sizes(config.data))
     overrides = evaluate.metric_overrides(config.eval)
     s = {**DEFAULTS, **overrides}
-    # the evaluation's keys: the suite's key, then compute_all's fold_in per metric
+    # the suite's key as evaluate.py folds it, then compute_all's key of the metric and
+    # beta_vae's own split
     dis_key = jax.random.fold_in(jax.random.key(config.eval.seed), 3)
-    k_train, k_eval, k_model = jax.random.split(
-        jax.random.fold_in(dis_key, METRIC_NAMES.index("beta_vae")), 3
-    )
+    k_train, k_eval, k_model = jax.random.split(sampling.metric_key(dis_key, "beta_vae"), 3)
     codes = np.asarray(codes_lib.grid_codes(encode_fn, one, dataset.joints, 8192))[0]
     represent = utils.grid_representation(codes, sizes)
     train_x, train_y = host_beta_vae.beta_vae_features(represent, sizes, k_train, s["num_train"])
