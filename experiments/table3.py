@@ -18,6 +18,10 @@ models from them.
     # a sweep trained in several calls (e.g. one beta per call): list their folders; the
     # models are stacked in that order and renumbered along one axis
     python -m experiments.table3 --stage=evaluate ... --params_dir=DIR1,DIR2
+    # training alone (resuming the workdir), no evaluation after it: a GPU call's
+    # training half when the evaluation runs elsewhere (experiments/weak_device.sh)
+    python -m experiments.table3 --stage=train --config=configs/ada_gvae.py ... \
+        --workdir=runs/weak/ada_gvae_k1
 """
 
 import os
@@ -26,12 +30,12 @@ import shutil
 from absl import app, flags, logging
 from ml_collections import config_flags
 
-from dvae_jax import checkpoint, evaluate, models
+from dvae_jax import checkpoint, evaluate, models, modes, train
 from dvae_jax import export as export_lib
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.", lock_config=True)
 _WORKDIR = flags.DEFINE_string("workdir", None, "Trained workdir (export) or output (evaluate).")
-_STAGE = flags.DEFINE_enum("stage", None, ["export", "evaluate"], "What to do.")
+_STAGE = flags.DEFINE_enum("stage", None, ["train", "export", "evaluate"], "What to do.")
 _OUT = flags.DEFINE_string("out", None, "export: folder for the npz files.")
 _PARAMS_DIR = flags.DEFINE_list(
     "params_dir", None, "evaluate: folder(s) of the npz files, one per training run."
@@ -68,9 +72,20 @@ def evaluate_exported(config, workdir: str, params_dirs: list[str]) -> dict:
     return evaluate.evaluate_workdir(config, workdir, (models.from_config(config), params, table))
 
 
+def train_only(config, workdir: str) -> None:
+    """``--mode=train`` without the evaluation after it: the compilation cache and the
+    config checks as main.py, then train.train (which resumes ``workdir`` and
+    checkpoints at its end)."""
+    modes.use_compilation_cache(config.compilation_cache_dir)
+    modes.check_config(config)
+    train.train(config, workdir)
+
+
 def main(argv):
     del argv
-    if _STAGE.value == "export":
+    if _STAGE.value == "train":
+        train_only(_CONFIG.value, _WORKDIR.value)
+    elif _STAGE.value == "export":
         export(_CONFIG.value, _WORKDIR.value, _OUT.value)
     else:
         evaluate_exported(_CONFIG.value, _WORKDIR.value, _PARAMS_DIR.value)
