@@ -131,7 +131,10 @@ def _is_number(v) -> bool:
 def aggregate_by_beta(models) -> dict:
     """Per value of the swept hyperparameter (β, or γ, λ_od, C_max for the other
     objectives; see :func:`group_key`): seeds, and mean / std over seeds (ddof = 1) of
-    every numeric model field."""
+    every numeric model field. A field is numeric if no model of the group holds
+    anything else in it (a missing value or None counts as NaN); a field that is a
+    number for one seed and a name for another (a ring that controls nothing on one
+    seed, ``"scale"`` on the next) is not averaged."""
     groups: dict[str, list[dict]] = {}
     for entry in models:
         groups.setdefault(group_key(entry), []).append(entry)
@@ -140,10 +143,17 @@ def aggregate_by_beta(models) -> dict:
         rows = groups[key]
         name, value = sweep_of(rows[0])
         skip = ("beta", "seed", "index", name)
-        fields = [k for k, v in rows[0].items() if _is_number(v) and k not in skip]
+        fields = [
+            k
+            for k, v in rows[0].items()
+            if k not in skip
+            and any(_is_number(r.get(k)) for r in rows)
+            and all(r.get(k) is None or _is_number(r.get(k)) for r in rows)
+        ]
         mean, std = {}, {}
         for k in fields:
-            vals = np.asarray([float(r.get(k, math.nan)) for r in rows], np.float64)
+            vals = [r.get(k) for r in rows]
+            vals = np.asarray([math.nan if v is None else float(v) for v in vals], np.float64)
             mean[k] = float(np.mean(vals))
             std[k] = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
         out[key] = {

@@ -196,3 +196,20 @@ def test_figure_titles_say_whether_there_is_a_spread_over_seeds():
     assert figures._seed_note(one).startswith("(one seed per value")
     two = [*one, {"beta": 1.0, "seed": 1, "sweep": "beta"}]
     assert figures._seed_note(two) == "(diamonds: mean ± std over seeds)"
+
+
+def test_seeds_whose_ring_controls_nothing_beside_a_named_one_aggregate():
+    # The weak study's Ada-ML-VAE (2026-12-21): seed 0's ring unit controls no factor
+    # (NaN, as the report's rows held it then), seed 2's controls "scale". Such a field
+    # is a name, not averaged; a number
+    # that one seed lacks (None) counts as NaN; the others are plain means over seeds.
+    models = [_model(i, 1.0, i, at) for i, at in enumerate((0.002, 0.004, 0.009))]
+    for m, controls, ring in zip(models, (math.nan, None, "scale"), (0.5, None, 1.0), strict=True):
+        m["task_ring_controls"] = controls
+        m["task_ring_score"] = ring
+    (agg,) = report.aggregate_by_beta(models).values()
+    assert "task_ring_controls" not in agg["mean"]
+    assert agg["mean"]["accuracy_m"] == pytest.approx(0.005)
+    assert agg["std"]["accuracy_m"] == pytest.approx(math.sqrt(13e-6))  # ddof = 1
+    assert math.isnan(agg["mean"]["task_ring_score"])
+    assert agg["num_seeds"] == 3 and agg["seeds"] == [0, 1, 2]

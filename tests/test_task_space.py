@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 
 from configs import default
-from dvae_jax import data, factor_grid, report, task_estimator, task_space, task_space_plots
+from dvae_jax import (
+    data,
+    eval_metrics,
+    factor_grid,
+    report,
+    task_estimator,
+    task_space,
+    task_space_plots,
+)
 from dvae_jax import robot as robot_lib
 
 DATA = default.get_config().data  # the full default grid (never built here)
@@ -342,6 +350,14 @@ def test_the_ring_as_one_unit_turns_orientation_only():
     assert row["task_ring_controls"] == "orientation" and row["task_ring_pair"] == [2, 5]
     assert row["task_ring_orientation_deg"] == pytest.approx(360.0, abs=2e-3)
     assert row["task_ring_score"] == pytest.approx(1.0, abs=1e-4) and row["task_ring_valid"]
+    # The report's rows: an undefined number is NaN, a ring that controls nothing is None
+    # (a name, never NaN: report.aggregate_by_beta then leaves it out of the means).
+    (kept,) = eval_metrics.task_space_rows(r)
+    assert kept["task_ring_controls"] == "orientation"
+    none = {**r, "ring_controls": np.full_like(r["ring_controls"], -1)}
+    none["ring_leakage_mm"] = np.full_like(r["ring_leakage_mm"], np.nan)
+    (row,) = eval_metrics.task_space_rows(none)
+    assert row["task_ring_controls"] is None and math.isnan(row["task_ring_leakage_mm"])
 
 
 def test_a_ring_with_an_inactive_code_is_left_out():
