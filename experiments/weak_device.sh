@@ -5,7 +5,7 @@
 #   OUT=/tmp/out bash experiments/weak_device.sh                  # every family below
 #   FAMILIES="ada_ml_vae_k1 ada_gvae_k1" DEADLINE_S=550 OUT=$OUT bash experiments/weak_device.sh
 #
-# The families are experiments/weak_study.sh's (same flags, SEEDS seeds of beta or gamma
+# The families are experiments/weak_families.sh's (SEEDS seeds of beta or gamma
 # = 1 or 10, EPOCHS epochs, DTYPE, full grid); "vae" is left out of the default list
 # because Table 3's sweep holds it (its beta = 1 models: the same config, init keys and
 # data order). Families train one after another (python -m experiments.table3
@@ -30,16 +30,8 @@ EXTRA=${EXTRA:-}
 export PYTHONUNBUFFERED=1
 start=$(date +%s)
 
-family_flags() { # experiments/weak_study.sh's families
-  case "$1" in
-    vae) echo "--config=configs/vae.py --config.betas=(1.,)" ;;
-    factor_vae) echo "--config=configs/factor_vae.py --config.gammas=(10.,)" ;;
-    ada_gvae_k1) echo "--config=configs/ada_gvae.py --config.betas=(1.,) --config.pair_k=1" ;;
-    ada_gvae_krand) echo "--config=configs/ada_gvae.py --config.betas=(1.,) --config.pair_k=-1" ;;
-    ada_ml_vae_k1) echo "--config=configs/ada_ml_vae.py --config.betas=(1.,) --config.pair_k=1" ;;
-    *) return 1 ;;
-  esac
-}
+# shellcheck source=experiments/weak_families.sh
+. "$(dirname "$0")/weak_families.sh"  # family_flags
 
 card=$OUT/card.txt
 {

@@ -5,13 +5,9 @@
 #   OUT=/tmp/out bash experiments/weak_study.sh                      # all five, 100 epochs, 3 seeds
 #   FAMILIES="ada_gvae_k1 ada_ml_vae_k1" EPOCHS=50 OUT=$OUT bash experiments/weak_study.sh
 #
-# Families (each its own workdir runs/weak/<family>, full grid, bfloat16 hidden layers,
-# SEEDS seeds of one swept value, so a family's report.json is one value over seeds):
-#   vae             configs/vae.py             beta-VAE, beta = 1
-#   factor_vae      configs/factor_vae.py      FactorVAE, gamma = 10 (compare_h100's best)
-#   ada_gvae_k1     configs/ada_gvae.py        Ada-GVAE, pairs differ in k = 1 factor
-#   ada_gvae_krand  configs/ada_gvae.py        Ada-GVAE, k uniform in 1..K-1 per pair
-#   ada_ml_vae_k1   configs/ada_ml_vae.py      Ada-ML-VAE, k = 1
+# Families (experiments/weak_families.sh; each its own workdir runs/weak/<family>, full
+# grid, bfloat16 hidden layers, SEEDS seeds of one swept value, so a family's report.json
+# is one value over seeds): vae, factor_vae, ada_gvae_k1, ada_gvae_krand, ada_ml_vae_k1.
 # The evaluation is the full report (metric suite, ISO 9283, executed ISO, figures) on
 # smaller samples than the defaults, so a family of 3 models evaluates in about a minute
 # or two (EVAL, below; the default evaluation takes ~105 s per model on an H100).
@@ -38,16 +34,8 @@ EVAL=${EVAL:---config.eval.num_test_tasks=200 --config.eval.num_decodings=20
 EXTRA=${EXTRA:-}
 export PYTHONUNBUFFERED=1
 
-family_flags() {
-  case "$1" in
-    vae) echo "--config=configs/vae.py --config.betas=(1.,)" ;;
-    factor_vae) echo "--config=configs/factor_vae.py --config.gammas=(10.,)" ;;
-    ada_gvae_k1) echo "--config=configs/ada_gvae.py --config.betas=(1.,) --config.pair_k=1" ;;
-    ada_gvae_krand) echo "--config=configs/ada_gvae.py --config.betas=(1.,) --config.pair_k=-1" ;;
-    ada_ml_vae_k1) echo "--config=configs/ada_ml_vae.py --config.betas=(1.,) --config.pair_k=1" ;;
-    *) return 1 ;;
-  esac
-}
+# shellcheck source=experiments/weak_families.sh
+. "$(dirname "$0")/weak_families.sh"  # family_flags
 
 card=$OUT/card.txt
 {
