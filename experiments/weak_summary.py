@@ -11,8 +11,10 @@ over seeds (ddof = 1; 0 for one seed) of MIG, path accuracy AT and repeatability
 it), DCI disentanglement, the per-factor MIG terms ``mig_gap_k`` and the best code
 pair's share of each factor's entropy ``pair_share_k`` (metrics/suite.py), and where the
 reports have them the task-space scores (:data:`TASK_KEYS`). Writes
-``<out>/weak.json`` (report units: metres) and ``<out>/weak.md`` (millimetres), and
-prints the table.
+``<out>/weak.json`` (report units: metres; each seed's MIG and AT too),
+``<out>/weak.md`` (millimetres) and ``<out>/weak_tradeoff.png`` (MIG against AT, each
+seed and each family's mean ± std, issue 19's target region marked), and prints the
+table.
 """
 
 from __future__ import annotations
@@ -78,7 +80,48 @@ def family_stats(report: dict) -> dict:
     for key in dict.fromkeys(PER_MODEL_KEYS + OPTIONAL_KEYS + tuple(k for k, _, _ in TASK_KEYS)):
         if any(key in m for m in models):
             out["mean"][key], out["std"][key] = _stats([m.get(key) for m in models])
+    # Each seed's own point of the trade-off figure (None where a model lacks it).
+    out["per_seed"] = {k: [m.get(k) for m in models] for k in FIGURE_KEYS}
+    out["seeds"] = [int(m.get("seed", i)) for i, m in enumerate(models)]
     return out
+
+
+# The trade-off figure's axes, and issue 19's target region (AT <= 2 mm, MIG >= 0.30).
+FIGURE_KEYS = ("accuracy_m", "mig")
+TARGET_AT_MM, TARGET_MIG = 2.0, 0.30
+
+
+def tradeoff_figure(families: dict, path: str) -> str:
+    """MIG against path accuracy AT (mm): each seed a dot, each family its mean ± std
+    over seeds as a cross, the target region shaded. Writes ``path`` (PNG)."""
+    from dvae_jax import plots
+
+    fig, axes = plots.new_figure(1, 1, panel_inches=4.2)
+    ax = axes[0, 0]
+    for i, (name, fam) in enumerate(families.items()):
+        colour = f"C{i % 10}"
+        at = np.asarray([np.nan if v is None else v for v in fam["per_seed"]["accuracy_m"]])
+        mig = np.asarray([np.nan if v is None else v for v in fam["per_seed"]["mig"]])
+        ax.scatter(at * 1e3, mig, s=14, color=colour, alpha=0.6)
+        ax.errorbar(
+            fam["mean"]["accuracy_m"] * 1e3,
+            fam["mean"]["mig"],
+            xerr=fam["std"]["accuracy_m"] * 1e3,
+            yerr=fam["std"]["mig"],
+            color=colour,
+            marker="o",
+            capsize=3,
+            label=f"{name} ({fam['num_seeds']} seeds)",
+        )
+    ax.axvspan(0.0, TARGET_AT_MM, ymin=0, ymax=1, color="0.9", zorder=0)
+    ax.axhline(TARGET_MIG, color="0.5", lw=0.8, ls="--")
+    ax.set_xlim(left=0.0)
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlabel("path accuracy AT (mm), lower is better")
+    ax.set_ylabel("MIG")
+    ax.set_title(f"target: AT ≤ {TARGET_AT_MM:g} mm (shaded) and MIG ≥ {TARGET_MIG:g} (dashed)")
+    ax.legend(fontsize=7, loc="best")
+    return plots.save_figure(fig, path)
 
 
 def _cell(fam: dict, key: str, scale: float = 1.0) -> str:
@@ -148,6 +191,7 @@ def summarize(families: list[tuple[str, str]], out: str) -> dict:
         json.dump(result, f, indent=1)
     with open(os.path.join(out, "weak.md"), "w") as f:
         f.write(markdown(result["families"]))
+    tradeoff_figure(result["families"], os.path.join(out, "weak_tradeoff.png"))
     return result
 
 

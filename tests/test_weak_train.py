@@ -224,6 +224,10 @@ def test_weak_summary_means_and_stds_over_seeds(tmp_path):
         for j, key in enumerate(keys):
             np.testing.assert_allclose(got["mean"][key], v[:, j].mean(), rtol=1e-12)
             np.testing.assert_allclose(got["std"][key], v[:, j].std(ddof=1), rtol=1e-12)
+        # The figure's points are each seed's own values.
+        for key in weak_summary.FIGURE_KEYS:
+            assert got["per_seed"][key] == [float(x) for x in v[:, keys.index(key)]]
+    assert (out / "weak_tradeoff.png").stat().st_size > 0
     md = (out / "weak.md").read_text()
     mm = f"{values['vae'][:, keys.index('accuracy_m')].mean() * 1000:.3g}"
     assert "ada_gvae_k1" in md and mm in md
