@@ -119,7 +119,9 @@ def tradeoff_figure(families: dict, path: str) -> str:
     ax.set_ylim(bottom=0.0)
     ax.set_xlabel("path accuracy AT (mm), lower is better")
     ax.set_ylabel("MIG")
-    ax.set_title(f"target: AT ≤ {TARGET_AT_MM:g} mm (shaded) and MIG ≥ {TARGET_MIG:g} (dashed)")
+    ax.set_title(
+        f"target: AT ≤ {TARGET_AT_MM:g} mm (shaded)\nand MIG ≥ {TARGET_MIG:g} (dashed)", fontsize=9
+    )
     ax.legend(fontsize=7, loc="best")
     return plots.save_figure(fig, path)
 
