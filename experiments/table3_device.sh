@@ -37,13 +37,11 @@ flags=(--config="$CONFIG" --config.betas="$BETAS" --config.num_seeds="$SEEDS"
   --config.num_epochs="$EPOCHS" --config.dtype="$DTYPE")
 # shellcheck disable=SC2206  # EXTRA is a list of flags: split on purpose
 flags+=($EXTRA)
+# shellcheck source=experiments/device_card.sh
+. "$(dirname "$0")/device_card.sh"  # device_card
 card=$OUT/card.txt
 {
-  nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader || true
-  python3 -c "import sys, jax, flax, optax, orbax.checkpoint as o, mujoco, numpy, chex
-print('python', sys.version.split()[0], 'jax', jax.__version__, 'flax', flax.__version__,
-      'optax', optax.__version__, 'orbax', o.__version__, 'mujoco', mujoco.__version__,
-      'numpy', numpy.__version__, 'chex', chex.__version__)"
+  device_card
   echo "flags: ${flags[*]}"
   echo "start: $(date -u)"
 } >"$card" 2>&1

@@ -37,13 +37,11 @@ export PYTHONUNBUFFERED=1
 # shellcheck source=experiments/weak_families.sh
 . "$(dirname "$0")/weak_families.sh"  # family_flags
 
+# shellcheck source=experiments/device_card.sh
+. "$(dirname "$0")/device_card.sh"  # device_card
 card=$OUT/card.txt
 {
-  nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader || true
-  python3 -c "import sys, jax, flax, optax, orbax.checkpoint as o, mujoco, numpy, chex
-print('python', sys.version.split()[0], 'jax', jax.__version__, 'flax', flax.__version__,
-      'optax', optax.__version__, 'orbax', o.__version__, 'mujoco', mujoco.__version__,
-      'numpy', numpy.__version__, 'chex', chex.__version__)"
+  device_card
   echo "epochs $EPOCHS seeds $SEEDS dtype $DTYPE train_s $TRAIN_S eval: $EVAL $EXTRA"
   echo "start: $(date -u)"
 } >"$card" 2>&1
