@@ -395,7 +395,8 @@ def summarize(result) -> list[dict]:
     ``task_ring_mean_purity``, ``task_ring_median_leakage_mm`` / ``_deg`` (the units'
     scores), ``task_ring_valid``, ``task_ring_pair`` and the ring unit's own
     ``task_ring_controls``, ``task_ring_purity``, ``task_ring_leakage_mm``,
-    ``task_ring_leakage_scale_pct``, ``task_ring_orientation_deg``, ``task_ring_change``.
+    ``task_ring_leakage_scale_pct``, ``task_ring_orientation_deg``, ``task_ring_change``
+    (the last two None where the ring is not valid: a code of its pair is inactive).
     With the read-back check (``readback``): ``task_readback_shape_misread`` (fraction),
     ``task_readback_scale_pct``, ``task_readback_deg``, ``task_readback_mm`` (the norm of
     the x and y RMS) and ``task_readback_worst_span`` (the largest RMS / span, shape's
@@ -447,8 +448,15 @@ def summarize(result) -> list[dict]:
                     "task_ring_leakage_scale_pct": _finite(
                         np.asarray(r["ring_leakage_scale_pct"][m])[-1]
                     ),
-                    "task_ring_orientation_deg": float(r["ring_change"][m][K_ORIENT]),
-                    "task_ring_change": _change_dict(np.asarray(r["ring_change"][m])),
+                    # No ring to go round (a code of the pair inactive): no turn to report.
+                    "task_ring_orientation_deg": (
+                        float(r["ring_change"][m][K_ORIENT]) if r["ring_valid"][m] else None
+                    ),
+                    "task_ring_change": (
+                        _change_dict(np.asarray(r["ring_change"][m]))
+                        if r["ring_valid"][m]
+                        else None
+                    ),
                 }
             )
         out.append(row)

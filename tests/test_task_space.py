@@ -358,6 +358,10 @@ def test_the_ring_as_one_unit_turns_orientation_only():
     none["ring_leakage_mm"] = np.full_like(r["ring_leakage_mm"], np.nan)
     (row,) = eval_metrics.task_space_rows(none)
     assert row["task_ring_controls"] is None and math.isnan(row["task_ring_leakage_mm"])
+    assert row["task_ring_orientation_deg"] == pytest.approx(360.0, abs=2e-3)  # still valid
+    # A pair with an inactive code is no ring: its turn is not reported (360 deg above).
+    (row,) = eval_metrics.task_space_rows({**r, "ring_valid": np.zeros_like(r["ring_valid"])})
+    assert math.isnan(row["task_ring_orientation_deg"]) and math.isnan(row["task_ring_change"])
 
 
 def test_a_ring_with_an_inactive_code_is_left_out():
