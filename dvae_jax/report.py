@@ -145,15 +145,14 @@ def aggregate_by_beta(models) -> dict:
         skip = ("beta", "seed", "index", name)
         fields = [
             k
-            for k, v in rows[0].items()
+            for k in rows[0]
             if k not in skip
             and any(_is_number(r.get(k)) for r in rows)
             and all(r.get(k) is None or _is_number(r.get(k)) for r in rows)
         ]
         mean, std = {}, {}
         for k in fields:
-            vals = [r.get(k) for r in rows]
-            vals = np.asarray([math.nan if v is None else float(v) for v in vals], np.float64)
+            vals = np.asarray([math.nan if r.get(k) is None else r[k] for r in rows], np.float64)
             mean[k] = float(np.mean(vals))
             std[k] = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
         out[key] = {

@@ -433,6 +433,7 @@ def summarize(result) -> list[dict]:
                 }
             )
         if "ring_score" in r:
+            valid = bool(r["ring_valid"][m])
             row.update(
                 {
                     "task_ring_score": float(r["ring_score"][m]),
@@ -440,7 +441,7 @@ def summarize(result) -> list[dict]:
                     "task_ring_mean_purity": float(r["ring_mean_purity"][m]),
                     "task_ring_median_leakage_mm": _finite(r["ring_median_leakage_mm"][m]),
                     "task_ring_median_leakage_deg": _finite(r["ring_median_leakage_deg"][m]),
-                    "task_ring_valid": bool(r["ring_valid"][m]),
+                    "task_ring_valid": valid,
                     "task_ring_pair": [int(v) for v in r["ring_pair"][m]],
                     "task_ring_controls": factor_name(np.asarray(r["ring_controls"][m])[-1]),
                     "task_ring_purity": float(np.asarray(r["ring_purity"][m])[-1]),
@@ -450,12 +451,10 @@ def summarize(result) -> list[dict]:
                     ),
                     # No ring to go round (a code of the pair inactive): no turn to report.
                     "task_ring_orientation_deg": (
-                        float(r["ring_change"][m][K_ORIENT]) if r["ring_valid"][m] else None
+                        float(r["ring_change"][m][K_ORIENT]) if valid else None
                     ),
                     "task_ring_change": (
-                        _change_dict(np.asarray(r["ring_change"][m]))
-                        if r["ring_valid"][m]
-                        else None
+                        _change_dict(np.asarray(r["ring_change"][m])) if valid else None
                     ),
                 }
             )

@@ -52,7 +52,8 @@ flags_of() { # the family's full flag list, one per line
 
 finished=()
 for fam in $FAMILIES; do
-  if ! mapfile -t flags < <(flags_of "$fam") || [ ${#flags[@]} -eq 0 ]; then
+  mapfile -t flags < <(flags_of "$fam")  # empty for an unknown family
+  if [ ${#flags[@]} -eq 0 ]; then
     echo "unknown family $fam" >>"$card"
     continue
   fi

@@ -100,8 +100,10 @@ def tradeoff_figure(families: dict, path: str) -> str:
     ax = axes[0, 0]
     for i, (name, fam) in enumerate(families.items()):
         colour = f"C{i % 10}"
-        at = np.asarray([np.nan if v is None else v for v in fam["per_seed"]["accuracy_m"]])
-        mig = np.asarray([np.nan if v is None else v for v in fam["per_seed"]["mig"]])
+        at, mig = (
+            np.asarray([np.nan if v is None else v for v in fam["per_seed"][k]], np.float64)
+            for k in FIGURE_KEYS
+        )
         ax.scatter(at * 1e3, mig, s=14, color=colour, alpha=0.6)
         ax.errorbar(
             fam["mean"]["accuracy_m"] * 1e3,
@@ -113,7 +115,7 @@ def tradeoff_figure(families: dict, path: str) -> str:
             capsize=3,
             label=f"{name} ({fam['num_seeds']} seeds)",
         )
-    ax.axvspan(0.0, TARGET_AT_MM, ymin=0, ymax=1, color="0.9", zorder=0)
+    ax.axvspan(0.0, TARGET_AT_MM, color="0.9", zorder=0)
     ax.axhline(TARGET_MIG, color="0.5", lw=0.8, ls="--")
     ax.set_xlim(left=0.0)
     ax.set_ylim(bottom=0.0)
