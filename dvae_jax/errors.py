@@ -1,9 +1,15 @@
-"""The exception types ``main`` turns into one ``error: ...`` line (no traceback).
+"""The exception types ``main`` turns into one ``error: ...`` line (no traceback), and
+:func:`exit_on_error`, which does it (main.py and the experiments' scripts that train).
 
-Exit codes (main.py): 2 for bad input, fixed by changing the command (ConfigError and
-the flag errors of absl / ml_collections); 1 for a run that failed on good input
-(TrainingDiverged, CheckpointError, an OSError while writing).
+Exit codes: 2 for bad input, fixed by changing the command (ConfigError and the flag
+errors of absl / ml_collections); 1 for a run that failed on good input
+(TrainingDiverged, CheckpointError, an OSError while writing). ``DVAE_DEBUG=1`` or
+``--verbosity=1`` shows the traceback as well.
 """
+
+import os
+import sys
+import traceback
 
 
 class ConfigError(ValueError):
@@ -27,3 +33,37 @@ class CheckpointError(RuntimeError):
 
     The message names each step folder, what failed in it, and what to do.
     """
+
+
+def debug() -> bool:
+    """Whether to show tracebacks: DVAE_DEBUG=1 or --verbosity >= 1 (once parsed)."""
+    if os.environ.get("DVAE_DEBUG", "") not in ("", "0"):
+        return True
+    from absl import flags
+
+    try:
+        return int(flags.FLAGS["verbosity"].value) >= 1
+    except (KeyError, TypeError, ValueError, flags.UnparsedFlagAccessError):
+        return False
+
+
+def fail(message: str, code: int, exc: BaseException | None = None):
+    """One ``error:`` line on stderr (the traceback first, when debugging), then exit."""
+    if exc is not None and debug():
+        traceback.print_exception(exc)
+    print(f"error: {' '.join(message.split())}", file=sys.stderr)
+    sys.exit(code)
+
+
+def exit_on_error(fn, workdir: str):
+    """Returns ``fn()``; an expected failure (the types above, an OSError) instead ends
+    the process with its one line and exit code (2 or 1). Anything else is a bug and
+    keeps its traceback."""
+    try:
+        return fn()
+    except ConfigError as e:
+        fail(str(e), 2, e)
+    except (TrainingDiverged, FloatingPointError, CheckpointError) as e:
+        fail(str(e), 1, e)
+    except OSError as e:  # e.g. a full disk, or a folder made read-only while running
+        fail(f"{e}. Check that --workdir={workdir} is a writable folder.", 1, e)

@@ -20,13 +20,11 @@ bug and keeps its traceback.
 """
 
 import os
-import sys
-import traceback
 
 from absl import app, flags
 from ml_collections import config_flags
 
-from dvae_jax.errors import CheckpointError, ConfigError, TrainingDiverged
+from dvae_jax.errors import debug, exit_on_error, fail
 
 MODES = ("train", "evaluate", "dataset", "replay")
 
@@ -46,24 +44,6 @@ def run(config, workdir: str, mode: str) -> None:
     modes.run(config, workdir, mode)
 
 
-def _debug() -> bool:
-    """Whether to show tracebacks: DVAE_DEBUG=1 or --verbosity >= 1 (once parsed)."""
-    if os.environ.get("DVAE_DEBUG", "") not in ("", "0"):
-        return True
-    try:
-        return int(flags.FLAGS["verbosity"].value) >= 1
-    except (KeyError, TypeError, ValueError):
-        return False
-
-
-def _fail(message: str, code: int, exc: BaseException | None = None):
-    """One ``error:`` line on stderr (the traceback first, when debugging), then exit."""
-    if exc is not None and _debug():
-        traceback.print_exception(exc)
-    print(f"error: {' '.join(message.split())}", file=sys.stderr)
-    sys.exit(code)
-
-
 def _cause(e: BaseException) -> str:
     """The innermost cause's first line (ml_collections wraps the real error twice)."""
     while e.__cause__ is not None or e.__context__ is not None:
@@ -78,10 +58,10 @@ def parse_flags(argv):
     try:
         return flags.FLAGS(argv)
     except flags.Error as e:
-        _fail(f"{str(e).rstrip('.')}. See --helpshort.", 2, e)
+        fail(f"{str(e).rstrip('.')}. See --helpshort.", 2, e)
     except Exception as e:  # ml_collections' errors while applying --config.* overrides
         bad = [a.split("=")[0] for a in argv[1:] if a.startswith("--config.")]
-        _fail(
+        fail(
             f"cannot apply {' '.join(bad) or 'the --config overrides'}: no such config field "
             f"or bad value ({type(e).__name__}: {_cause(e)}). The fields are listed in "
             "configs/default.py.",
@@ -98,8 +78,8 @@ def _load_config():
     except Exception as e:  # a missing file, or one that fails to import
         path = config_flags.get_config_filename(flags.FLAGS["config"])
         if os.path.isfile(path):
-            _fail(f"cannot load --config={path}: {_cause(e)}.", 2, e)
-        _fail(f"cannot load --config={path}: no such file (relative to {os.getcwd()}).", 2, e)
+            fail(f"cannot load --config={path}: {_cause(e)}.", 2, e)
+        fail(f"cannot load --config={path}: no such file (relative to {os.getcwd()}).", 2, e)
 
 
 def main(argv):
@@ -109,16 +89,13 @@ def main(argv):
     # Here, not at the top: a flag or config file error is reported before JAX loads.
     from dvae_jax import config_checks, log
 
-    log.quiet_libraries(verbose=_debug())
-    try:
+    log.quiet_libraries(verbose=debug())
+
+    def checked_run():
         config_checks.check_workdir(_MODE.value, _WORKDIR.value)
         run(config, _WORKDIR.value, _MODE.value)
-    except ConfigError as e:
-        _fail(str(e), 2, e)
-    except (TrainingDiverged, FloatingPointError, CheckpointError) as e:
-        _fail(str(e), 1, e)
-    except OSError as e:  # e.g. a full disk, or a folder made read-only while running
-        _fail(f"{e}. Check that --workdir={_WORKDIR.value} is a writable folder.", 1, e)
+
+    exit_on_error(checked_run, _WORKDIR.value)
 
 
 if __name__ == "__main__":

@@ -254,13 +254,22 @@ def _study(config, robot, dataset, test_idx, num_models, f) -> list[tuple]:
     def one(m):
         return jax.tree.map(lambda a: a[m : m + 1], params)
 
+    def per_model(fn):
+        """Seconds for ``fn(m)`` over the host models, scaled to M. The jitted passes
+        run once on model 0 first, untimed: their one-model programs' compile is paid
+        once per evaluation, not per model (without it, a study of one M alone charges
+        that compile to every model)."""
+        jax.block_until_ready(fn(0))
+        t0 = time.perf_counter()
+        for m in range(nh):
+            jax.block_until_ready(fn(m))
+        return scale * (time.perf_counter() - t0)
+
     rows = []
     first, t, codes = _clock(lambda: codes_lib.grid_codes(enc, params, dataset.joints))
-    host_codes = []  # the host path: encoder means per model
-    t0 = time.perf_counter()
-    for m in range(nh):
-        host_codes.append(np.asarray(codes_lib.grid_codes(enc, one(m), dataset.joints)))
-    rows.append((num_models, "grid codes", scale * (time.perf_counter() - t0), first, t))
+    host_codes = [np.asarray(codes_lib.grid_codes(enc, one(m), dataset.joints)) for m in range(nh)]
+    host_t = per_model(lambda m: codes_lib.grid_codes(enc, one(m), dataset.joints))
+    rows.append((num_models, "grid codes", host_t, first, t))
     from dvae_jax import metrics as host
     from dvae_jax.metrics import utils
     from dvae_jax.metrics.device import suite
@@ -286,10 +295,7 @@ def _study(config, robot, dataset, test_idx, num_models, f) -> list[tuple]:
         )
 
     first, t, iso_all = _clock(lambda: iso(params))
-    t0 = time.perf_counter()
-    for m in range(nh):
-        iso(one(m))
-    rows.append((num_models, "ISO 9283 (FK)", scale * (time.perf_counter() - t0), first, t))
+    rows.append((num_models, "ISO 9283 (FK)", per_model(lambda m: iso(one(m))), first, t))
 
     cfg = default.get_config()
     cfg.data, cfg.eval.num_decodings = config.data, n
@@ -300,10 +306,9 @@ def _study(config, robot, dataset, test_idx, num_models, f) -> list[tuple]:
         robot, dataset, enc, dec, params, table, iso_idx, iso_all, jax.random.key(cfg.eval.seed)
     )
     first, t, _ = _clock(lambda: replay_models.iso_executed(cfg, ctx)["accuracy"])
-    t0 = time.perf_counter()
-    for m in range(nh):  # the replayer and its compile reused, as one evaluation does
-        replay_models.iso_executed(cfg, dataclasses.replace(ctx, params=one(m)))
-    host_t = scale * (time.perf_counter() - t0)
+    host_t = per_model(  # the replayer and its compile reused, as one evaluation does
+        lambda m: replay_models.iso_executed(cfg, dataclasses.replace(ctx, params=one(m)))
+    )
     rows.append((num_models, "ISO 9283 executed (MJX)", host_t, first, t))
 
     kl = np.mean(iso_all["kl"], axis=1)
@@ -313,10 +318,8 @@ def _study(config, robot, dataset, test_idx, num_models, f) -> list[tuple]:
         return eval_metrics.task_space_metric(cfg, enc, dec, p, dataset.joints, task_rows, k, robot)
 
     first, t, (result, values) = _clock(lambda: task(params, kl))
-    t0 = time.perf_counter()
-    for m in range(nh):
-        task(one(m), kl[m : m + 1])
-    rows.append((num_models, "task-space traversals", scale * (time.perf_counter() - t0), first, t))
+    host_t = per_model(lambda m: task(one(m), kl[m : m + 1]))
+    rows.append((num_models, "task-space traversals", host_t, first, t))
     first, t, _ = _clock(
         lambda: eval_metrics.cyclic_scores(enc, params, dataset.joints, sizes, key, 10000, codes)
     )

@@ -32,6 +32,7 @@ from ml_collections import config_flags
 
 from dvae_jax import checkpoint, evaluate, models, modes, train
 from dvae_jax import export as export_lib
+from dvae_jax.errors import exit_on_error
 
 _CONFIG = config_flags.DEFINE_config_file("config", None, "Config file.", lock_config=True)
 _WORKDIR = flags.DEFINE_string("workdir", None, "Trained workdir (export) or output (evaluate).")
@@ -82,13 +83,15 @@ def train_only(config, workdir: str) -> None:
 
 
 def main(argv):
+    """Runs the stage; an expected failure (a diverged loss, a refused resume, a bad
+    config) is one ``error:`` line and exit 1 or 2, as main.py's."""
     del argv
-    if _STAGE.value == "train":
-        train_only(_CONFIG.value, _WORKDIR.value)
-    elif _STAGE.value == "export":
-        export(_CONFIG.value, _WORKDIR.value, _OUT.value)
-    else:
-        evaluate_exported(_CONFIG.value, _WORKDIR.value, _PARAMS_DIR.value)
+    stages = {
+        "train": lambda: train_only(_CONFIG.value, _WORKDIR.value),
+        "export": lambda: export(_CONFIG.value, _WORKDIR.value, _OUT.value),
+        "evaluate": lambda: evaluate_exported(_CONFIG.value, _WORKDIR.value, _PARAMS_DIR.value),
+    }
+    exit_on_error(stages[_STAGE.value], _WORKDIR.value)
 
 
 if __name__ == "__main__":

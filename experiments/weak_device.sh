@@ -74,6 +74,9 @@ for fam in $FAMILIES; do
   rc=$?
   echo "$fam train exit: $rc (124 = stopped at the deadline; resumes next call)  $(date -u)" >>"$card"
   grep "samples/s" "$dir/train.log" | tail -n 1 >>"$card"
+  if [ "$rc" != 0 ] && [ "$rc" != 124 ]; then  # why it stopped: e.g. TrainingDiverged
+    grep -E "^(error: |[A-Za-z_.]+(Error|Diverged): )" "$dir/train.log" | tail -n 1 >>"$card"
+  fi
   if [ "$rc" = 0 ]; then
     touch "$dir/trained"
     finished+=("$fam")

@@ -21,14 +21,14 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = "--config=configs/tiny.py"
 
 
-def _cli(*args, debug=False):
+def _cli(*args, debug=False, module="dvae_jax.main"):
     if TINY in args:  # the tests leave the user's compilation cache alone
         args = (*args, "--config.compilation_cache_dir=")
     env = {**os.environ, "PYTHONPATH": ROOT, "JAX_PLATFORMS": "cpu"}
     env.pop("DVAE_DEBUG", None)
     if debug:
         env["DVAE_DEBUG"] = "1"
-    cmd = [sys.executable, "-m", "dvae_jax.main", *args]
+    cmd = [sys.executable, "-m", module, *args]
     out = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     errors = [ln for ln in out.stderr.splitlines() if ln.startswith("error: ")]
     return out.returncode, errors, out.stderr
@@ -112,6 +112,26 @@ def test_evaluate_and_replay_check_the_config_first(saved, tmp_path, mode):
     )
     _assert_clean(rc, errors, stderr, 2, "Bad config", "model.latent_dim = 0")
     assert sorted(os.listdir(workdir)) == before  # nothing written
+
+
+@pytest.mark.parametrize(
+    "stage, code, phrases",
+    [
+        ("train", 2, ["Bad config", "model.latent_dim = 0"]),
+        ("export", 1, ["No checkpoint in", "step 3:", "step 2:"]),
+    ],
+)
+def test_table3_stages_fail_as_main_does(stage, code, phrases, saved, tmp_path):
+    """experiments.table3 (the GPU half of a split study) reports a refused config or an
+    unreadable checkpoint as main does: one line, its exit code, no traceback."""
+    workdir = _copy(saved, tmp_path)
+    for step in (2, 3):
+        open(os.path.join(workdir, "checkpoints", str(step), "meta", "metadata"), "w").close()
+    args = [TINY, f"--workdir={workdir}", f"--stage={stage}", f"--out={tmp_path / 'out'}"]
+    if stage == "train":
+        args.append("--config.model.latent_dim=0")
+    rc, errors, stderr = _cli(*args, module="experiments.table3")
+    _assert_clean(rc, errors, stderr, code, *phrases)
 
 
 def test_no_checkpoint_that_verifies_exits_1(saved, tmp_path):

@@ -136,6 +136,30 @@ def test_raising_num_epochs_continues_the_run(full, tmp_path):
         train.train(config, str(tmp_path))
 
 
+def test_a_bfloat16_run_resumes_in_float32(full, tmp_path):
+    """The recovery for a run that diverged in bfloat16 (README, Training): resume its last
+    checkpoint with dtype = float32. The compute dtype is not part of what a resume must
+    share, so the run continues from its step, not from scratch."""
+    workdir = str(tmp_path)
+    config = tiny.get_config()
+    config.dtype, config.num_epochs = "bfloat16", 1
+    train.train(config, workdir)  # steps 1-3 in bfloat16
+    first = log.read_metrics(workdir)
+    config.dtype, config.num_epochs = "float32", 3
+    states, _ = train.train(config, workdir)
+    np.testing.assert_array_equal(states.step, [9, 9, 9])
+    rows = log.read_metrics(workdir)
+    assert [r for r in rows if r["step"] <= 3] == first
+    loss = {(r["model"], r["step"]): r["loss"] for r in rows}
+    assert len(loss) == len(rows) and max(s for _, s in loss) == 9  # each row once
+    # A float32 run from scratch is `full`: the resumed run differs from it at every
+    # step it logs after 3, because it went on from the bfloat16 state.
+    scratch = {(r["model"], r["step"]): r["loss"] for r in log.read_metrics(full["workdir"])}
+    later = [k for k in loss if k[1] > 3 and k in scratch]
+    assert len(later) >= 3 and all(loss[k] != scratch[k] for k in later)
+    assert np.isfinite([loss[k] for k in later]).all()
+
+
 @pytest.mark.parametrize(
     "change, match",
     [
