@@ -144,6 +144,11 @@ def get_config() -> ml_collections.ConfigDict:
     # scikit-learn (the reference); "device" = all models at once in JAX from the codes
     # of the whole grid; "auto" = device, except DCI on the host trees on a CPU.
     ev.metrics_backend = "auto"
+    # The device suite's SAP and explicitness: all factors as one solver padded to the
+    # largest class count (one program to compile instead of one per factor; the same
+    # scores, more work per call). Off: on this CPU it shortens the compile and doubles the
+    # run (experiments/results/evaluate_cpu.md); on a GPU not yet measured.
+    ev.device_padded_classifiers = False
     ev.task_space_tasks = 64  # test tasks of the task-space traversal metric; 0 = off
     ev.ring_traversal_steps = 16  # angles once round the orientation ring (task space)
     ev.replay = False  # MJX-replay the decoded mean paths of the ISO tasks (replay/)

@@ -147,13 +147,16 @@ def _host_metrics(represent, sizes, key, overrides, names, m, num_models) -> dic
     return row
 
 
-def device_suite_rows(codes, sizes, key, overrides, names) -> list[dict]:
+def device_suite_rows(codes, sizes, key, overrides, names, padded=False) -> list[dict]:
     """The device suite of grid codes [M, N_grid, L] for the named device metrics, one
-    metric at a time (one log line each, for all M models); -> one dict per model."""
+    metric at a time (one log line each, for all M models); -> one dict per model.
+    ``padded``: ``compute_all_device``'s."""
     rows = [{} for _ in range(codes.shape[0])]
     for name in names:
         t0 = time.time()
-        scores = device_suite.compute_all_device(codes, sizes, key, metrics=(name,), **overrides)
+        scores = device_suite.compute_all_device(
+            codes, sizes, key, metrics=(name,), padded=padded, **overrides
+        )
         for row, s in zip(rows, scores, strict=True):
             row.update(s)
         logging.info(
@@ -172,6 +175,7 @@ def disentanglement(
     backend: str = "auto",
     batch: int = 8192,
     names: Sequence[str] | None = None,
+    padded: bool = False,
 ):
     """The metric suite of every model on the chosen backend.
 
@@ -180,7 +184,8 @@ def disentanglement(
       joints: [N_grid, T, J] normalised joints of the full grid, in row order.
       sizes: K factor sizes; key: the suite's key; overrides: sample sizes (DEFAULTS).
       backend: ``metrics_backend`` (see the module docstring); batch: grid rows per
-        model per encoder chunk; names: host metrics to run (default all METRIC_NAMES).
+        model per encoder chunk; names: host metrics to run (default all METRIC_NAMES);
+        padded: ``eval.device_padded_classifiers`` (``compute_all_device``'s).
 
     Returns:
       (one dict of floats per model, the grid codes [M, N_grid, L] or None on the host).
@@ -202,7 +207,7 @@ def disentanglement(
         time.time() - t0,
     )
     dev = tuple(n for n in DEVICE_ORDER if plan.get(_HOST_OF.get(n, n)) == "device")
-    rows = device_suite_rows(codes, sizes, key, overrides, dev)
+    rows = device_suite_rows(codes, sizes, key, overrides, dev, padded)
     host_names = tuple(n for n in names if plan[n] == "host")
     if host_names:  # the host algorithms on the same grid codes
         host_codes = np.asarray(codes)

@@ -10,7 +10,9 @@ Study (``--study=M,...``): per M, every stage of the evaluation (grid codes, eac
 ISO 9283, executed ISO, task-space traversals, cyclic score, figures) on the per-model
 host path (one model at a time, ``--host_models`` of them, scaled to M; the jitted
 passes' compile already paid) and on the vmapped device path (all M at once: the first
-call, i.e. compile and run, and a timed repeat).
+call, i.e. compile and run, and a timed repeat). With ``--padded`` (default), SAP and
+explicitness are timed a second time with ``padded=True`` (all factors one solver at the
+largest class count: a shorter compile, more work), in rows of their own.
 
 Ours: ``decoding.reconstruction`` (decoded mean of every test task, all M models vmapped
 in one jitted chunk of ``--decode_batch`` rows per model) and ``decoding.iso_scores`` (n =
@@ -56,6 +58,9 @@ _NUM_TEST = flags.DEFINE_integer("num_test", 5000, "Metric test points / eval vo
 _HOST_MODELS = flags.DEFINE_integer("host_models", 1, "Models the host suite is timed on.")
 _STUDY = flags.DEFINE_list(
     "study", [], "M values (e.g. 1,15,60): the whole evaluation, host path vs device path."
+)
+_PADDED = flags.DEFINE_bool(
+    "padded", True, "Study: SAP and explicitness also with padded=True (one solver)."
 )
 _EXEC_TASKS = flags.DEFINE_integer("exec_tasks", 10, "Executed-ISO tasks (x n decodings).")
 _TASK_TASKS = flags.DEFINE_integer("task_tasks", 64, "Task-space traversal tasks.")
@@ -169,6 +174,7 @@ def _study_flags() -> dict:
         "exec_tasks": _EXEC_TASKS.value,
         "task_tasks": _TASK_TASKS.value,
         "device_dci_max_models": _DCI_MAX.value,
+        "padded": _PADDED.value,
     }
 
 
@@ -288,6 +294,13 @@ def _study(config, robot, dataset, test_idx, num_models, f) -> list[tuple]:
                 host.compute_all(rep, sizes, key, metrics=(name,), **over)
             host_t = scale * (time.perf_counter() - t0)
         rows.append((num_models, f"metric {name}", host_t, first, t))
+        if f["padded"] and name in ("sap", "explicitness"):  # the other layout, same run
+            first, t, _ = _clock(
+                lambda nm=name: suite.compute_all_device(
+                    codes, sizes, key, metrics=(nm,), padded=True, **over
+                )
+            )
+            rows.append((num_models, f"metric {name}, padded=True", math.nan, first, t))
 
     def iso(p):
         return decoding.iso_scores(

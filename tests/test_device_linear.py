@@ -1,6 +1,7 @@
 """Device linear classifiers and the scores built on them, against scikit-learn and the
 host metric functions on the same points."""
 
+import functools
 import importlib
 import warnings
 
@@ -25,6 +26,10 @@ SIZES = (3, 4, 5)
 # Module-level jitted scores, so tests on the same shapes share one compilation.
 _sap = jax.jit(sap.sap_device, static_argnums=4)
 _explicitness = jax.jit(explicitness.explicitness_device, static_argnums=4)
+_sap_padded = jax.jit(functools.partial(sap.sap_device, padded=True), static_argnums=4)
+_explicitness_padded = jax.jit(
+    functools.partial(explicitness.explicitness_device, padded=True), static_argnums=4
+)
 _beta_vae = jax.jit(beta_vae.beta_vae_device, static_argnames="num_factors")
 
 
@@ -170,6 +175,31 @@ def test_sap_and_explicitness_equal_host(kind):
     assert float(out["explicitness"]) == pytest.approx(host_test, abs=1e-3)
     assert float(out["explicitness_train"]) == pytest.approx(host_train, abs=1e-3)
     assert float(out["sap"]) == pytest.approx(host, abs=1e-3)
+
+
+@pytest.mark.parametrize("kind", ["absent", "random"])
+def test_padded_factors_give_the_per_factor_scores(kind):
+    """All factors as one solver padded to the largest class count (``padded=True``):
+    a padding class is absent, so every score is the per-factor one (SAP's accuracies
+    exactly, explicitness's AUCs to float rounding), and so within 1e-3 of the host."""
+    f = _factors(1500, seed=1)
+    z = _codes(f, "perfect" if kind == "absent" else kind)
+    f_train, f_test = f[:1000].copy(), f[1000:].copy()
+    if kind == "absent":  # as in the test above: classes missing in train and in test
+        f_train[f_train[:, 1] == 3, 1] = 2
+        f_test[f_test[:, 2] == 4, 2] = 0
+    args = (z[:1000], f_train, z[1000:], f_test)
+    with jax.enable_x64(True):
+        per_factor = {**_explicitness(*args, SIZES), **_sap(*args, SIZES)}
+        padded = {**_explicitness_padded(*args, SIZES), **_sap_padded(*args, SIZES)}
+    assert float(padded["sap"]) == float(per_factor["sap"])
+    for key in ("explicitness", "explicitness_train"):
+        assert float(padded[key]) == pytest.approx(float(per_factor[key]), rel=1e-10)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sklearn.exceptions.ConvergenceWarning)
+        assert float(padded["sap"]) == pytest.approx(host_sap.sap(*args), abs=1e-3)
+        host_test = host_modularity.explicitness(*args)[1]
+    assert float(padded["explicitness"]) == pytest.approx(host_test, abs=1e-3)
 
 
 def _beta_points(codes_grid, num_points, seed):

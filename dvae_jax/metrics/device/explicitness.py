@@ -36,6 +36,7 @@ def explicitness_device(
     factor_sizes: Sequence[int],
     *,
     num_steps: int = 200,
+    padded: bool = False,
 ) -> dict[str, jax.Array]:
     """``{"explicitness": test, "explicitness_train": train}`` (scalars, the suite's
     keys), float64 when traced inside ``jax.enable_x64(True)``.
@@ -46,20 +47,29 @@ def explicitness_device(
       factor_sizes: K class counts (static). A class absent from training gets
         probability 0 and is not scored (the host's ``model.classes_``).
       num_steps: L-BFGS steps (static) per factor.
+      padded: (static) one solver vmapped over the factors, each padded to the largest
+        class count (its padding classes absent: zero probability, not scored), instead
+        of one per factor: the same scores to float rounding, one program to compile
+        instead of K, at the work of the padding classes (experiments/bench_padded.py).
     """
     x_train, x_test = standardize(jnp.asarray(z_train, float), jnp.asarray(z_test, float))
     f_train = jnp.asarray(f_train, jnp.int32)
     f_test = jnp.asarray(f_test, jnp.int32)
     if f_train.shape[1] != len(factor_sizes):
         raise ValueError(f"{f_train.shape[1]} factors for sizes {tuple(factor_sizes)}")
-    # one solver per factor at its own class count: on a CPU, vmapping factors padded to
-    # the largest count cost 3.5x the time for sizes (4, 6, 40, 32, 32)
-    train, test = [], []
-    for k, size in enumerate(factor_sizes):
-        model = linear.fit_logistic(x_train, f_train[:, k], int(size), num_steps=num_steps)
-        for x, labels, out in ((x_train, f_train[:, k], train), (x_test, f_test[:, k], test)):
-            out.append(linear.macro_auc(labels, linear.logistic_proba(model, x), model.present))
-    return {
-        "explicitness": jnp.mean(jnp.stack(test)),
-        "explicitness_train": jnp.mean(jnp.stack(train)),
-    }
+
+    def one(labels_train, labels_test, size):
+        """(train, test) macro AUC of one factor's classifier."""
+        model = linear.fit_logistic(x_train, labels_train, size, num_steps=num_steps)
+        return tuple(
+            linear.macro_auc(labels, linear.logistic_proba(model, x), model.present)
+            for x, labels in ((x_train, labels_train), (x_test, labels_test))
+        )
+
+    if padded:
+        size = max(int(k) for k in factor_sizes)
+        train, test = jax.vmap(one, in_axes=(1, 1, None))(f_train, f_test, size)
+    else:  # one solver per factor at its own class count
+        per_factor = [one(f_train[:, k], f_test[:, k], int(n)) for k, n in enumerate(factor_sizes)]
+        train, test = (jnp.stack(v) for v in zip(*per_factor, strict=True))
+    return {"explicitness": jnp.mean(test), "explicitness_train": jnp.mean(train)}

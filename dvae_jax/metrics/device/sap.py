@@ -18,7 +18,9 @@ import jax.numpy as jnp
 from dvae_jax.metrics.device import linear
 
 
-def sap_matrix_device(z_train, f_train, z_test, f_test, factor_sizes: Sequence[int]):
+def sap_matrix_device(
+    z_train, f_train, z_test, f_test, factor_sizes: Sequence[int], *, padded: bool = False
+):
     """Score matrix S [L, K] in the codes' dtype.
 
     Args:
@@ -27,6 +29,11 @@ def sap_matrix_device(z_train, f_train, z_test, f_test, factor_sizes: Sequence[i
       factor_sizes: K class counts (static). A class absent from training is never
         predicted (scikit-learn's ``classes_``); a factor with a single value in
         training, where the host raises, predicts that value.
+      padded: (static) one solver vmapped over the factors, each padded to the largest
+        class count, instead of one solver per factor at its own count. The same
+        scores (a padding class is absent: its problem is solved and never predicted);
+        one program to compile instead of K, at the work of the padding classes
+        (experiments/bench_padded.py; experiments/results/evaluate_cpu.md).
     """
 
     if f_train.shape[1] != len(factor_sizes):
@@ -37,9 +44,10 @@ def sap_matrix_device(z_train, f_train, z_test, f_test, factor_sizes: Sequence[i
         hits = linear.svc_predict(model, codes_test) == labels_test
         return jnp.mean(hits, dtype=codes_test.dtype)
 
-    # codes vmapped, factors one at a time at their own class counts (padding every
-    # factor to the largest count costs the work of the padding classes)
-    per_code = jax.vmap(one, in_axes=(1, 1, None, None, None))
+    per_code = jax.vmap(one, in_axes=(1, 1, None, None, None))  # codes vmapped
+    if padded:
+        per_factor = jax.vmap(per_code, in_axes=(None, None, 1, 1, None), out_axes=1)
+        return per_factor(z_train, z_test, f_train, f_test, max(int(k) for k in factor_sizes))
     columns = [
         per_code(z_train, z_test, f_train[:, k], f_test[:, k], int(size))
         for k, size in enumerate(factor_sizes)
@@ -55,14 +63,18 @@ def sap_from_matrix_device(scores):
     return jnp.mean(ordered[-1] - ordered[-2])
 
 
-def sap_device(z_train, f_train, z_test, f_test, factor_sizes: Sequence[int]):
+def sap_device(
+    z_train, f_train, z_test, f_test, factor_sizes: Sequence[int], *, padded: bool = False
+):
     """``{"sap": SAP score}`` (a scalar, the suite's key) of train/test codes [N, L] and
-    factors [N, K]; float64 when traced inside ``jax.enable_x64(True)``."""
+    factors [N, K]; float64 when traced inside ``jax.enable_x64(True)``. ``padded``: as
+    :func:`sap_matrix_device`."""
     scores = sap_matrix_device(
         jnp.asarray(z_train, float),
         jnp.asarray(f_train, jnp.int32),
         jnp.asarray(z_test, float),
         jnp.asarray(f_test, jnp.int32),
         factor_sizes,
+        padded=padded,
     )
     return {"sap": sap_from_matrix_device(scores)}

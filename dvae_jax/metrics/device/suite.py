@@ -16,9 +16,10 @@ with 64-bit types enabled; scalars may be float32 or float64):
   ranks, *, factor_sizes) -> {"dci_disentanglement", "dci_completeness",
   "dci_informativeness", "dci_informativeness_train"}``, ``ranks`` =
   ``gbt.tie_ranks(factor_sizes, L)`` (the host learner's tie order, computed once here)
-- ``sap.sap_device(z_train, f_train, z_test, f_test, factor_sizes) -> {"sap"}``
-- ``explicitness.explicitness_device(z_train, f_train, z_test, f_test, factor_sizes)
-  -> {"explicitness", "explicitness_train"}`` (on modularity's sample, as the host)
+- ``sap.sap_device(z_train, f_train, z_test, f_test, factor_sizes, *, padded) -> {"sap"}``
+- ``explicitness.explicitness_device(z_train, f_train, z_test, f_test, factor_sizes, *,
+  padded) -> {"explicitness", "explicitness_train"}`` (on modularity's sample, as the
+  host); ``padded``: ``compute_all_device``'s
 - ``beta_vae.beta_vae_device(x_train [P, L], y_train [P], x_eval [Pe, L], y_eval [Pe],
   *, num_factors) -> {"beta_vae", "beta_vae_train"}``, x the host's features: the mean
   over the B pairs of |z(a) − z(b)| in float64, y the shared factor.
@@ -82,7 +83,7 @@ def available_metrics() -> tuple[str, ...]:
     return tuple(n for n in DEVICE_METRICS if n not in _PROVIDED or _provider(n) is not None)
 
 
-def _one_model(codes, samples, *, sizes, names, s):
+def _one_model(codes, samples, *, sizes, names, s, padded):
     """Scores of one model's grid codes [N_grid, L] on the drawn samples."""
     num_bins, num_classes = s["num_bins"], max(sizes)
     out, resolved = {}, []
@@ -112,7 +113,7 @@ def _one_model(codes, samples, *, sizes, names, s):
         elif name in ("sap", "explicitness"):
             z_train, f_train, z_test = train_test(name)
             f_test = samples[_SAMPLE_OF.get(name, name)]["test_factors"]
-            out.update(_provider(name)(z_train, f_train, z_test, f_test, sizes))
+            out.update(_provider(name)(z_train, f_train, z_test, f_test, sizes, padded=padded))
         elif name == "beta_vae":
             b = samples["beta_vae"]
 
@@ -142,9 +143,9 @@ def _one_model(codes, samples, *, sizes, names, s):
     return out
 
 
-@functools.partial(jax.jit, static_argnums=(2, 3, 4))
-def _suite(codes, samples, sizes, names, settings):
-    one = functools.partial(_one_model, sizes=sizes, names=names, s=dict(settings))
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5))
+def _suite(codes, samples, sizes, names, settings, padded):
+    one = functools.partial(_one_model, sizes=sizes, names=names, s=dict(settings), padded=padded)
     return jax.vmap(one, in_axes=(0, None))(codes, samples)
 
 
@@ -171,6 +172,7 @@ def compute_all_device(
     key,
     *,
     metrics: Sequence[str] | None = None,
+    padded: bool = False,
     **overrides,
 ) -> list[dict[str, float]]:
     """The whole suite of M models from their grid codes.
@@ -181,6 +183,9 @@ def compute_all_device(
       factor_sizes: K grid sizes (each >= 2).
       key: a JAX key, the one given to the host's ``compute_all``.
       metrics: names from ``DEVICE_METRICS``; default ``available_metrics()``.
+      padded: SAP's and explicitness's classifiers of all factors as one solver at the
+        largest class count (``sap.sap_matrix_device``): the same scores, a shorter
+        compile, more work per call.
       **overrides: any of the host's ``DEFAULTS`` (e.g. ``num_train=2000``); those that
         only pace the host (``represent_batch``, ``gbt_block``, ``dci_classifier``) are
         accepted and ignored.
@@ -214,7 +219,7 @@ def compute_all_device(
             gbt = importlib.import_module("dvae_jax.metrics.device.gbt")
             samples["dci"] = {**samples["dci"], "ranks": gbt.tie_ranks(sizes, codes.shape[-1])}
         _check_samples(samples, names)
-        scores = jax.device_get(_suite(codes, samples, sizes, names, settings))
+        scores = jax.device_get(_suite(codes, samples, sizes, names, settings, bool(padded)))
     resolved = scores.pop("_bins_resolved", np.ones(1, bool))
     if not np.all(resolved):
         bad = [int(m) for m in np.flatnonzero(~resolved)]
