@@ -5,6 +5,9 @@
 # study scale, host path against the vmapped device path (issue #16). From the repository
 # root, after the wheel setup line of ../shared/device/README.md:
 #   OUT=$OUT bash experiments/session_device.sh
+#   STAGES=padded,sweep_bf16 OUT=$OUT bash experiments/session_device.sh   # the next ones
+# (sweep_bf16 / sweep_f32: ~9 / ~12 min of training, so a rerun on the same warm machine
+# resumes the workdir; the run's own log has the times.)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:${PYTHONPATH:-}
 log() { echo "== $(date -u +%H:%M:%S) $*"; }
@@ -16,4 +19,9 @@ cat $OUT/card.txt
 has profile && log "profile of the current chunk, M=16 bfloat16" && timeout 100 python3 -m experiments.profile_train --models=16 --dtype=bfloat16 --steps=200 --variant=base --out=/tmp/prof 2>&1 | grep -v '^I1' | tee $OUT/profile_base_bf16.md
 has levers && log "levers, M=16 bfloat16, against the current chunk" && timeout 170 python3 -m experiments.bench_train_floor --models=16 --dtype=bfloat16 --steps=500 --chunks=3 --variants=base,chunk_gather,flat_adam,all 2>&1 | grep -v '^I1' | tee $OUT/levers_m16_bf16.log
 has evaluate && log "evaluation at study scale, M=15, full grid" && timeout 150 python3 -m experiments.bench_evaluate --study=15 --host_models=1 2>&1 | grep -v '^I1' | tee $OUT/evaluate_study_m15.log
+# issue #16: SAP and explicitness, one solver per factor or one padded solver (fresh processes)
+has padded && log "padded classifiers, M=1 and M=15" && timeout 200 bash -c "python3 -m experiments.bench_padded; python3 -m experiments.bench_padded --models=15" 2>&1 | grep -v '^I1' | tee $OUT/padded.log
+# issues #16 and #18: the 15-model sweep end to end (training, then the whole evaluation)
+has sweep_bf16 && log "configs/sweep.py end to end, bfloat16" && timeout 580 python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_bf16 --config.dtype=bfloat16 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_bf16.log
+has sweep_f32 && log "configs/sweep.py end to end, float32 (resumes runs/sweep_f32)" && timeout 580 python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_f32 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_f32.log
 log done
