@@ -260,21 +260,24 @@ def _study(config, robot, dataset, test_idx, num_models, f) -> list[tuple]:
     def one(m):
         return jax.tree.map(lambda a: a[m : m + 1], params)
 
-    def per_model(fn):
-        """Seconds for ``fn(m)`` over the host models, scaled to M. The jitted passes
-        run once on model 0 first, untimed: their one-model programs' compile is paid
-        once per evaluation, not per model (without it, a study of one M alone charges
-        that compile to every model)."""
+    def per_model(fn, results=None):
+        """Seconds for ``fn(m)`` over the host models, scaled to M (their outputs
+        appended to ``results``). The jitted passes run once on model 0 first, untimed:
+        their one-model programs' compile is paid once per evaluation, not per model
+        (without it, a study of one M alone charges that compile to every model)."""
         jax.block_until_ready(fn(0))
         t0 = time.perf_counter()
         for m in range(nh):
-            jax.block_until_ready(fn(m))
+            out = jax.block_until_ready(fn(m))
+            if results is not None:
+                results.append(out)
         return scale * (time.perf_counter() - t0)
 
     rows = []
     first, t, codes = _clock(lambda: codes_lib.grid_codes(enc, params, dataset.joints))
-    host_codes = [np.asarray(codes_lib.grid_codes(enc, one(m), dataset.joints)) for m in range(nh)]
-    host_t = per_model(lambda m: codes_lib.grid_codes(enc, one(m), dataset.joints))
+    host_codes = []  # the host path: encoder means per model
+    host_t = per_model(lambda m: codes_lib.grid_codes(enc, one(m), dataset.joints), host_codes)
+    host_codes = [np.asarray(c) for c in host_codes]
     rows.append((num_models, "grid codes", host_t, first, t))
     from dvae_jax import metrics as host
     from dvae_jax.metrics import utils
