@@ -63,7 +63,7 @@ def exit_on_error(fn, workdir: str):
         return fn()
     except ConfigError as e:
         fail(str(e), 2, e)
-    except (TrainingDiverged, FloatingPointError, CheckpointError) as e:
+    except (FloatingPointError, CheckpointError) as e:  # TrainingDiverged is the former
         fail(str(e), 1, e)
     except OSError as e:  # e.g. a full disk, or a folder made read-only while running
         fail(f"{e}. Check that --workdir={workdir} is a writable folder.", 1, e)

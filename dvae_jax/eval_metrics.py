@@ -286,6 +286,10 @@ def task_space_metric(
     return jax.device_get(result), values
 
 
+# task_space.summarize's fields that hold a factor's name (None: no factor), not a number.
+NAME_KEYS = ("task_ring_controls",)
+
+
 def task_space_rows(result) -> list[dict]:
     """``task_space.summarize`` with undefined scalars as NaN (report.json writes null),
     so that aggregating over seeds never meets a None. The names stay names:
@@ -294,10 +298,6 @@ def task_space_rows(result) -> list[dict]:
     for row in task_space.summarize(result):
         out.append({k: (np.nan if v is None and k not in NAME_KEYS else v) for k, v in row.items()})
     return out
-
-
-# task_space.summarize's fields that hold a factor's name (None: no factor), not a number.
-NAME_KEYS = ("task_ring_controls",)
 
 
 def figure_task_curves(result, models: Sequence[int], num_tasks: int = 16) -> dict:
