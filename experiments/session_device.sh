@@ -9,7 +9,8 @@
 # (sweep_bf16 / sweep_f32: ~9 / ~12 min of training, so a rerun on the same warm machine
 # resumes the workdir; the run's own log has the times. SWEEP_S bounds each sweep stage,
 # 580 s unless set; the sweeps checkpoint every CKPT_CHUNKS chunks, 20 unless set, so
-# that a stage cut by its limit loses at most 10,000 steps.)
+# that a stage cut by its limit loses at most 10,000 steps; SWEEP_EXTRA is appended to
+# their flags, e.g. SWEEP_EXTRA=--config.eval.device_padded_classifiers=True.)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:${PYTHONPATH:-}
 log() { echo "== $(date -u +%H:%M:%S) $*"; }
@@ -24,6 +25,6 @@ has evaluate && log "evaluation at study scale, M=15, full grid" && timeout 150 
 # issue #16: SAP and explicitness, one solver per factor or one padded solver (fresh processes)
 has padded && log "padded classifiers, M=1 and M=15" && timeout 200 bash -c "python3 -m experiments.bench_padded; python3 -m experiments.bench_padded --models=15" 2>&1 | grep -v '^I1' | tee $OUT/padded.log
 # issues #16 and #18: the 15-model sweep end to end (training, then the whole evaluation)
-has sweep_bf16 && log "configs/sweep.py end to end, bfloat16" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_bf16 --config.dtype=bfloat16 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_bf16.log
-has sweep_f32 && log "configs/sweep.py end to end, float32 (resumes runs/sweep_f32)" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_f32 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_f32.log
+has sweep_bf16 && log "configs/sweep.py end to end, bfloat16" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_bf16 --config.dtype=bfloat16 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_bf16.log
+has sweep_f32 && log "configs/sweep.py end to end, float32 (resumes runs/sweep_f32)" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_f32 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_f32.log
 log done
