@@ -149,6 +149,9 @@ def get_config() -> ml_collections.ConfigDict:
     # scores, more work per call). Off: on this CPU it shortens the compile and doubles the
     # run (experiments/results/evaluate_cpu.md); on a GPU not yet measured.
     ev.device_padded_classifiers = False
+    # Device metrics called at once on threads, so that their compiles overlap (the same
+    # scores): n >= 1, or 0 = one per metric on an accelerator and 1 on a CPU.
+    ev.device_suite_workers = 1
     ev.task_space_tasks = 64  # test tasks of the task-space traversal metric; 0 = off
     ev.ring_traversal_steps = 16  # angles once round the orientation ring (task space)
     ev.replay = False  # MJX-replay the decoded mean paths of the ISO tasks (replay/)

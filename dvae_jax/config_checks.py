@@ -101,6 +101,8 @@ def check_eval_config(ev, num_test: int) -> None:
         problems.append("iso_executed_tasks must be >= 1 (or iso_executed = False)")
     if ev.metrics_backend not in ("auto", "device", "host"):
         problems.append(f"metrics_backend {ev.metrics_backend!r}: choose auto, device or host")
+    if ev.device_suite_workers < 0:
+        problems.append(f"device_suite_workers = {ev.device_suite_workers}: 0 (auto) or n >= 1")
     if ev.task_space_tasks < 0:
         problems.append(f"task_space_tasks = {ev.task_space_tasks} must be >= 0 (0 = off)")
     if ev.ring_traversal_steps < 3:

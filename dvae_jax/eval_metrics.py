@@ -32,6 +32,7 @@ N tasks or samples, L codes, K factors, S traversal values.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import math
 import time
@@ -147,22 +148,51 @@ def _host_metrics(represent, sizes, key, overrides, names, m, num_models) -> dic
     return row
 
 
-def device_suite_rows(codes, sizes, key, overrides, names, padded=False) -> list[dict]:
+def device_suite_rows(codes, sizes, key, overrides, names, padded=False, workers=1) -> list[dict]:
     """The device suite of grid codes [M, N_grid, L] for the named device metrics, one
-    metric at a time (one log line each, for all M models); -> one dict per model.
-    ``padded``: ``compute_all_device``'s."""
-    rows = [{} for _ in range(codes.shape[0])]
-    for name in names:
+    metric per call (one log line each, for all M models); -> one dict per model.
+
+    ``padded``: ``compute_all_device``'s. ``workers``: metrics called at once, on threads
+    (:func:`suite_workers`); their traces and compiles overlap, and each metric's keys and
+    points are its own, so the scores do not depend on it. With ``workers`` > 1 a
+    metric's line is its wall time beside the others, and one line gives the suite's.
+    """
+
+    def one(name):
         t0 = time.time()
         scores = device_suite.compute_all_device(
             codes, sizes, key, metrics=(name,), padded=padded, **overrides
         )
+        return scores, time.time() - t0
+
+    t0 = time.time()
+    workers = max(1, min(int(workers), len(names)))
+    if workers == 1:
+        done = [one(name) for name in names]
+    else:
+        with concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="suite") as pool:
+            done = list(pool.map(one, names))
+    rows = [{} for _ in range(codes.shape[0])]
+    for name, (scores, seconds) in zip(names, done, strict=True):
         for row, s in zip(rows, scores, strict=True):
             row.update(s)
+        logging.info("metric %s, %d models (device): %.2f s", name, codes.shape[0], seconds)
+    if workers > 1:
         logging.info(
-            "metric %s, %d models (device): %.2f s", name, codes.shape[0], time.time() - t0
+            "device suite, %d metrics on %d threads: %.2f s", len(names), workers, time.time() - t0
         )
     return rows
+
+
+def suite_workers(setting: int) -> int:
+    """``eval.device_suite_workers``: n >= 1 as given; 0 = one thread per metric on an
+    accelerator, where the compiles are most of a first call and the host has cores to
+    spare, and 1 on a CPU, where the compiles and the runs share its cores."""
+    if int(setting) < 0:
+        raise ValueError(f"device_suite_workers = {setting}; use 0 (auto) or n >= 1")
+    if int(setting) > 0:
+        return int(setting)
+    return 1 if jax.default_backend() == "cpu" else len(DEVICE_ORDER)
 
 
 def disentanglement(
@@ -176,6 +206,7 @@ def disentanglement(
     batch: int = 8192,
     names: Sequence[str] | None = None,
     padded: bool = False,
+    workers: int = 1,
 ):
     """The metric suite of every model on the chosen backend.
 
@@ -185,7 +216,8 @@ def disentanglement(
       sizes: K factor sizes; key: the suite's key; overrides: sample sizes (DEFAULTS).
       backend: ``metrics_backend`` (see the module docstring); batch: grid rows per
         model per encoder chunk; names: host metrics to run (default all METRIC_NAMES);
-        padded: ``eval.device_padded_classifiers`` (``compute_all_device``'s).
+        padded: ``eval.device_padded_classifiers`` (``compute_all_device``'s);
+        workers: device metrics run at once (:func:`device_suite_rows`).
 
     Returns:
       (one dict of floats per model, the grid codes [M, N_grid, L] or None on the host).
@@ -207,7 +239,7 @@ def disentanglement(
         time.time() - t0,
     )
     dev = tuple(n for n in DEVICE_ORDER if plan.get(_HOST_OF.get(n, n)) == "device")
-    rows = device_suite_rows(codes, sizes, key, overrides, dev, padded)
+    rows = device_suite_rows(codes, sizes, key, overrides, dev, padded, workers)
     host_names = tuple(n for n in names if plan[n] == "host")
     if host_names:  # the host algorithms on the same grid codes
         host_codes = np.asarray(codes)

@@ -186,6 +186,7 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
             backend=str(ev.metrics_backend),
             batch=int(ev.decode_batch),
             padded=bool(ev.device_padded_classifiers),
+            workers=eval_metrics.suite_workers(ev.device_suite_workers),
         )
         t0 = time.time()
         num_points = overrides.get("num_train", metrics_lib.DEFAULTS["num_train"])

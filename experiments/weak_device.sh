@@ -15,8 +15,11 @@
 # machine (a device call and the next, while it is warm); a finished one (marker
 # ROOT/<family>/trained) is skipped. Every family that finished in this call is exported
 # (experiments.table3 --stage=export on the CPU) to $OUT/<family>.tar.gz: params_beta1.npz
-# (~11 MB for 3 models), metrics.jsonl, config.json, train_short.log. $OUT/card.txt
-# holds the card, versions, flags, times, exit codes and each family's last rate.
+# (~11 MB for 3 models), metrics.jsonl, config.json, train_short.log. A family that
+# failed (e.g. diverged: its last good checkpoint kept) is exported the same way to
+# $OUT/<family>.failed.tar.gz, to inspect or to resume elsewhere (say in float32), never
+# to evaluate as trained. $OUT/card.txt holds the card, versions, flags, times, exit
+# codes, each family's last rate and a failed family's error line.
 set -u
 : "${OUT:?set OUT to the folder that comes back}"
 EPOCHS=${EPOCHS:-100}
@@ -51,6 +54,7 @@ flags_of() { # the family's full flag list, one per line
 }
 
 finished=()
+failed=()
 for fam in $FAMILIES; do
   mapfile -t flags < <(flags_of "$fam")  # empty for an unknown family
   if [ ${#flags[@]} -eq 0 ]; then
@@ -63,7 +67,7 @@ for fam in $FAMILIES; do
     echo "$fam: trained in an earlier call" >>"$card"
     continue
   fi
-  left=$((start + DEADLINE_S - RESERVE_S * (${#finished[@]} + 1) - $(date +%s)))
+  left=$((start + DEADLINE_S - RESERVE_S * (${#finished[@]} + ${#failed[@]} + 1) - $(date +%s)))
   if [ "$left" -lt 60 ]; then
     echo "$fam: not started, ${left} s left" >>"$card"
     continue
@@ -76,6 +80,7 @@ for fam in $FAMILIES; do
   grep "samples/s" "$dir/train.log" | tail -n 1 >>"$card"
   if [ "$rc" != 0 ] && [ "$rc" != 124 ]; then  # why it stopped: e.g. TrainingDiverged
     grep -E "^(error: |[A-Za-z_.]+(Error|Diverged): )" "$dir/train.log" | tail -n 1 >>"$card"
+    failed+=("$fam")
   fi
   if [ "$rc" = 0 ]; then
     touch "$dir/trained"
@@ -83,16 +88,18 @@ for fam in $FAMILIES; do
   fi
 done
 
-for fam in "${finished[@]}"; do
+for fam in "${finished[@]}" "${failed[@]}"; do
   mapfile -t flags < <(flags_of "$fam")
   dir=$ROOT/$fam
+  name=$fam
+  [ -e "$dir/trained" ] || name=$fam.failed  # not finished: its last good checkpoint
   exp=$dir/export
   rm -rf "$exp" && mkdir -p "$exp"
   JAX_PLATFORMS=cpu python3 -m experiments.table3 --stage=export "${flags[@]}" \
     --workdir="$dir" --out="$exp" >>"$dir/export.log" 2>&1
-  echo "$fam export exit: $?  $(date -u)" >>"$card"
+  echo "$name export exit: $?  $(date -u)" >>"$card"
   awk '!/samples\/s/ || ++n % 40 == 0' "$dir/train.log" >"$exp/train_short.log"
-  tar -czf "$OUT/$fam.tar.gz" -C "$exp" . 2>>"$card"
+  tar -czf "$OUT/$name.tar.gz" -C "$exp" . 2>>"$card"
 done
 echo "end: $(date -u)" >>"$card"
 cat "$card"

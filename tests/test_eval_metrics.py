@@ -110,11 +110,39 @@ def test_bad_backend_and_figure_models_are_config_errors(setup):
         ("figure_models", (5,), "figure_models"),
         ("task_space_tasks", -1, "task_space_tasks"),
         ("ring_traversal_steps", 2, "ring_traversal_steps"),
+        ("device_suite_workers", -1, "device_suite_workers"),
     ):
         c = _config()
         c.eval[field] = value
         with pytest.raises(ConfigError, match=match):
             evaluate.evaluate_models(c, _enc, _dec, params, MODELS, dataset, test_idx)
+
+
+def test_device_suite_on_threads_gives_the_one_thread_scores(setup):
+    # Truth: the same metrics called one after another. Threads only overlap the traces
+    # and compiles; a metric whose keys or points depended on its neighbours (or an x64
+    # scope leaking between threads) would change a score.
+    config, _, dataset, _, params = setup
+    sizes = factor_grid.factor_sizes(config.data)
+    codes = jax.vmap(lambda p: _enc(p, dataset.joints)[0])(params)  # [3, N_grid, L]
+    names = ("mig", "modularity", "beta_vae", "factor_vae")
+    over = {**SMALL, "num_variance_estimate": 300, "batch_size": 16}
+    key = jax.random.key(5)
+    one = eval_metrics.device_suite_rows(codes, sizes, key, over, names, workers=1)
+    many = eval_metrics.device_suite_rows(codes, sizes, key, over, names, workers=4)
+    assert one == many
+    assert set(one[0]) >= {"mig", "modularity", "beta_vae", "factor_vae"}
+    assert len({r["mig"] for r in one}) == 3  # three different models, not one row copied
+
+
+def test_suite_workers(monkeypatch):
+    assert eval_metrics.suite_workers(3) == 3
+    monkeypatch.setattr(jax, "default_backend", lambda: "cpu")
+    assert eval_metrics.suite_workers(0) == 1
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert eval_metrics.suite_workers(0) == len(eval_metrics.DEVICE_ORDER)
+    with pytest.raises(ValueError, match="device_suite_workers"):
+        eval_metrics.suite_workers(-1)
 
 
 @pytest.mark.parametrize("budget", [0, None])
