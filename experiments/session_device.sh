@@ -6,6 +6,7 @@
 # root, after the wheel setup line of ../shared/device/README.md:
 #   OUT=$OUT bash experiments/session_device.sh
 #   STAGES=padded,sweep_bf16 OUT=$OUT bash experiments/session_device.sh   # the next ones
+#   STAGES=suite OUT=$OUT bash experiments/session_device.sh   # the suite's first call, 4 layouts
 # (sweep_bf16 / sweep_f32: ~9 / ~12 min of training, so a rerun on the same warm machine
 # resumes the workdir; the run's own log has the times. SWEEP_S bounds each sweep stage,
 # 580 s unless set; the sweeps checkpoint every CKPT_CHUNKS chunks, 20 unless set, so
@@ -24,6 +25,8 @@ has levers && log "levers, M=16 bfloat16, against the current chunk" && timeout 
 has evaluate && log "evaluation at study scale, M=15, full grid" && timeout 150 python3 -m experiments.bench_evaluate --study=15 --host_models=1 2>&1 | grep -v '^I1' | tee $OUT/evaluate_study_m15.log
 # issue #16: SAP and explicitness, one solver per factor or one padded solver (fresh processes)
 has padded && log "padded classifiers, M=1 and M=15" && timeout 200 bash -c "python3 -m experiments.bench_padded; python3 -m experiments.bench_padded --models=15" 2>&1 | grep -v '^I1' | tee $OUT/padded.log
+# issue #16: the 15-model suite's first call, metrics in turn / on threads / padded (fresh processes)
+has suite && log "device suite first call, M=15: in turn, threads, padded, both" && timeout ${SUITE_S:-400} python3 -m experiments.bench_suite_first_call --models=15 --layouts=1:0,0:0,1:1,0:1 2>&1 | grep -v '^I1' | tee $OUT/suite_first_call.log
 # issues #16 and #18: the 15-model sweep end to end (training, then the whole evaluation)
 has sweep_bf16 && log "configs/sweep.py end to end, bfloat16" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_bf16 --config.dtype=bfloat16 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_bf16.log
 has sweep_f32 && log "configs/sweep.py end to end, float32 (resumes runs/sweep_f32)" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_f32 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_f32.log
