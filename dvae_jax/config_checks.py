@@ -23,7 +23,7 @@ from dvae_jax.errors import ConfigError
 
 _AT_LEAST_ONE = (
     "num_seeds batch_size num_epochs steps_per_chunk keep log_every_chunks "
-    "checkpoint_every_chunks mig_num_samples"
+    "checkpoint_every_chunks mig_num_samples scan_unroll"
 ).split()
 
 
@@ -48,6 +48,16 @@ def validate_config(config) -> tuple[np.ndarray, np.ndarray]:
         config.sharding in sharding.MODES,
         f"sharding = {config.sharding!r} not in {sharding.MODES}",
     )
+    need(
+        config.batch_gather in ("step", "chunk"),
+        f"batch_gather = {config.batch_gather!r}: choose step or chunk",
+    )
+    entry = objectives.REGISTRY.get(config.objective)
+    if config.batch_gather == "chunk" and entry is not None and entry.input_kind == "pairs":
+        problems.append(
+            f'batch_gather = "chunk": objective {config.objective!r} draws its pairs per '
+            'step; use batch_gather = "step"'
+        )
     factor = float(config.divergence_factor)
     need(factor > 1.0, f"divergence_factor = {factor} must be > 1 (inf: never stop)")
     for name in ("rec_sigma", "learning_rate"):

@@ -415,6 +415,8 @@ def train(config, workdir: str):
         aux=objectives.auxiliary_network(config),
         pairs=objectives.pair_law(config),
         options=objectives.forward_options(config),
+        unroll=int(config.scan_unroll),
+        gather=str(config.batch_gather),
     )
     # The sampler's view of the train split, built once (None for single tasks).
     space = None

@@ -62,3 +62,37 @@ def test_layout_options_leave_the_models_unchanged():
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6 + 1e-6 * np.abs(a).max())
     for name in metrics:  # summed losses (~1e2 nats) carry the rounding further
         np.testing.assert_allclose(metrics[name], metrics2[name], rtol=1e-4, atol=1e-4)
+
+
+def test_the_config_fields_choose_the_layout(tmp_path, monkeypatch):
+    # Truth: the Setup every chunk of train.train was traced with.
+    seen = set()
+    real = train.train_chunk
+
+    def recording(*args, setup, **kw):
+        seen.add((setup.unroll, setup.gather))
+        return real(*args, setup=setup, **kw)
+
+    monkeypatch.setattr(train, "train_chunk", recording)
+    config = tiny.get_config()
+    config.num_epochs, config.scan_unroll, config.batch_gather = 1, 2, "chunk"
+    train.train(config, str(tmp_path))
+    assert seen == {(2, "chunk")}
+
+
+@pytest.mark.parametrize(
+    "field, value, objective",
+    [
+        ("batch_gather", "batch", "beta_vae"),
+        ("batch_gather", "chunk", "ada_gvae"),
+        ("scan_unroll", 0, "beta_vae"),
+    ],
+)
+def test_bad_layout_fields_are_config_errors(field, value, objective, tmp_path):
+    from configs import ada_gvae
+    from dvae_jax.errors import ConfigError
+
+    config = (ada_gvae if objective == "ada_gvae" else tiny).get_config()
+    config[field] = value
+    with pytest.raises(ConfigError, match=field):
+        train.train(config, str(tmp_path))
