@@ -21,6 +21,9 @@ VARIANTS = {  # name -> (Setup overrides, flat Adam)
     "unroll2": ({"unroll": 2}, False),
     "unroll4": ({"unroll": 4}, False),
     "chunk_gather": ({"gather": "chunk"}, False),
+    # the two levers that leave the checkpoints' layout as it is (config.batch_gather,
+    # config.scan_unroll)
+    "gather_unroll2": ({"gather": "chunk", "unroll": 2}, False),
     "flat_adam": ({}, True),
     "all": ({"gather": "chunk", "unroll": 2}, True),
 }
