@@ -21,24 +21,22 @@ import time
 
 from absl import app, flags
 
+from experiments import random_codes
+
 _MODELS = flags.DEFINE_integer("models", 1, "M, models scored together.")
 _NUM_TRAIN = flags.DEFINE_integer("num_train", 10000, "Train points (test: half).")
 _METRICS = flags.DEFINE_list("metrics", ["sap", "explicitness"], "Device metrics to time.")
 _ONE = flags.DEFINE_string("one", None, "Internal: 'metric,padded' in this process.")
 
-SIZES = (4, 6, 40, 32, 32)
+SIZES = random_codes.SIZES
 
 
 def _one(metric: str, padded: bool) -> dict:
     import jax
-    import numpy as np
 
     from dvae_jax.metrics.device import suite
 
-    rng = np.random.default_rng(0)
-    shape = (_MODELS.value, int(np.prod(SIZES)), 10)
-    codes = jax.numpy.asarray(rng.normal(size=shape).astype(np.float32))
-    over = {"num_train": _NUM_TRAIN.value, "num_test": _NUM_TRAIN.value // 2}
+    codes, over = random_codes.random_codes(_MODELS.value, _NUM_TRAIN.value)
 
     def call():
         return suite.compute_all_device(

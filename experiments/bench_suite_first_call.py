@@ -25,6 +25,8 @@ import time
 
 from absl import app, flags
 
+from experiments import random_codes
+
 _MODELS = flags.DEFINE_integer("models", 15, "M, models scored together.")
 _NUM_TRAIN = flags.DEFINE_integer("num_train", 10000, "Train points (test: half).")
 _METRICS = flags.DEFINE_list("metrics", [], "Device metrics (default: all, in suite order).")
@@ -33,7 +35,7 @@ _LAYOUTS = flags.DEFINE_list(
 )
 _ONE = flags.DEFINE_string("one", None, "Internal: the layout run in this process.")
 
-SIZES = (4, 6, 40, 32, 32)
+SIZES = random_codes.SIZES
 # Threads must give the baseline's scores exactly; the padded solver the same optimum to
 # its tolerance (explicitness differed by 1.6e-7 at M = 2, 1,000 points), far inside
 # issue 16's 1e-3 for the learner-based scores.
@@ -48,17 +50,13 @@ def _names():
 
 def _one(layout: str) -> dict:
     import jax
-    import numpy as np
 
     from dvae_jax import eval_metrics
 
     workers, padded = (int(v) for v in layout.split(":"))
     names = _names()
     workers = workers or len(names)
-    rng = np.random.default_rng(0)
-    shape = (_MODELS.value, int(np.prod(SIZES)), 10)
-    codes = jax.numpy.asarray(rng.normal(size=shape).astype(np.float32))
-    over = {"num_train": _NUM_TRAIN.value, "num_test": _NUM_TRAIN.value // 2}
+    codes, over = random_codes.random_codes(_MODELS.value, _NUM_TRAIN.value)
 
     def call():
         return eval_metrics.device_suite_rows(
