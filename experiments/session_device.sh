@@ -26,7 +26,7 @@ has evaluate && log "evaluation at study scale, M=15, full grid" && timeout 150 
 # issue #16: SAP and explicitness, one solver per factor or one padded solver (fresh processes)
 has padded && log "padded classifiers, M=1 and M=15" && timeout 200 bash -c "python3 -m experiments.bench_padded; python3 -m experiments.bench_padded --models=15" 2>&1 | grep -v '^I1' | tee $OUT/padded.log
 # issue #16: the 15-model suite's first call, metrics in turn / on threads / padded (fresh processes)
-has suite && log "device suite first call, M=15: in turn, threads, padded, both" && timeout ${SUITE_S:-400} python3 -m experiments.bench_suite_first_call --models=15 --layouts=1:0,0:0,1:1,0:1 2>&1 | grep -v '^I1' | tee $OUT/suite_first_call.log
+has suite && log "device suite first call, M=15: in turn, threads, padded, both" && timeout ${SUITE_S:-400} python3 -m experiments.bench_suite_first_call --models=15 --layouts=${SUITE_LAYOUTS:-1:0,0:0,1:1,0:1} 2>&1 | grep -v '^I1' | tee $OUT/suite_first_call.log
 # issue #18: the layout levers one by one and the two that keep the checkpoints (config fields)
 has levers2 && log "levers one by one, M=16 bfloat16 and float32" && timeout ${LEVERS_S:-240} bash -c "python3 -m experiments.bench_train_floor --models=16 --dtype=bfloat16 --steps=500 --chunks=3 --variants=base,unroll2,chunk_gather,gather_unroll2; python3 -m experiments.bench_train_floor --models=16 --dtype=float32 --steps=500 --chunks=3 --variants=base,gather_unroll2" 2>&1 | grep -v '^I1' | tee $OUT/levers2_m16.log
 # issues #16 and #18: the 15-model sweep end to end (training, then the whole evaluation)
