@@ -98,9 +98,10 @@ def get_config() -> ml_collections.ConfigDict:
     config.batch_size = 128  # per model; each epoch drops its last incomplete batch
     config.num_epochs = 100
     config.steps_per_chunk = 500  # K steps per jitted lax.scan call; results do not depend on it
-    # The chunk's layout (speed only; results do not depend on either, tests/test_train_layout.py):
-    # lax.scan's unroll factor, and where each step's batch is gathered, "step" (inside
-    # the scan) or "chunk" (all K batches before it; single-task objectives only). On the
+    # The chunk's layout, speed only (a model is the same to float rounding; another layout
+    # is another XLA program; tests/test_train_layout.py): lax.scan's unroll factor, and
+    # where each step's batch is gathered, "step" (inside the scan) or "chunk" (all K
+    # batches before it; single-task objectives only). On the
     # H100 the chunk gather gave 1.03x in bfloat16 at M = 16 and, with unroll 2 and a flat
     # Adam, 1.10x (experiments/results/train_gpu.md); the defaults are the measured base.
     config.scan_unroll = 1
