@@ -53,11 +53,11 @@ def validate_config(config) -> tuple[np.ndarray, np.ndarray]:
         f"batch_gather = {config.batch_gather!r}: choose step or chunk",
     )
     entry = objectives.REGISTRY.get(config.objective)
-    if config.batch_gather == "chunk" and entry is not None and entry.input_kind == "pairs":
-        problems.append(
-            f'batch_gather = "chunk": objective {config.objective!r} draws its pairs per '
-            'step; use batch_gather = "step"'
-        )
+    need(
+        not (config.batch_gather == "chunk" and entry and entry.input_kind == "pairs"),
+        f'batch_gather = "chunk": objective {config.objective!r} draws its pairs per step; '
+        'use batch_gather = "step"',
+    )
     factor = float(config.divergence_factor)
     need(factor > 1.0, f"divergence_factor = {factor} must be > 1 (inf: never stop)")
     for name in ("rec_sigma", "learning_rate"):

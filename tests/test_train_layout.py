@@ -13,8 +13,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from configs import tiny
+from configs import ada_gvae, tiny
 from dvae_jax import model_grid, models, train, train_state
+from dvae_jax.errors import ConfigError
 
 
 def _report_batch(state, hparams, batch, key, *, model, objective):
@@ -89,9 +90,6 @@ def test_the_config_fields_choose_the_layout(tmp_path, monkeypatch):
     ],
 )
 def test_bad_layout_fields_are_config_errors(field, value, objective, tmp_path):
-    from configs import ada_gvae
-    from dvae_jax.errors import ConfigError
-
     config = (ada_gvae if objective == "ada_gvae" else tiny).get_config()
     config[field] = value
     with pytest.raises(ConfigError, match=field):
