@@ -32,4 +32,6 @@ has levers2 && log "levers one by one, M=16 bfloat16 and float32" && timeout ${L
 # issues #16 and #18: the 15-model sweep end to end (training, then the whole evaluation)
 has sweep_bf16 && log "configs/sweep.py end to end, bfloat16" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_bf16 --config.dtype=bfloat16 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_bf16.log
 has sweep_f32 && log "configs/sweep.py end to end, float32 (resumes runs/sweep_f32)" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_f32 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_f32.log
+# what a finished (or partly evaluated) sweep wrote, without its checkpoints (files back are few)
+for d in sweep_bf16 sweep_f32; do has $d && [ -d runs/$d ] && tar czf $OUT/${d}_workdir.tar.gz --exclude=checkpoints --exclude=checkpoints_corrupt -C runs $d; done
 log done
