@@ -110,7 +110,7 @@ def get_config() -> ml_collections.ConfigDict:
     config.checkpoint_every_chunks = 100  # and always at the end of the run
     config.keep = 3  # checkpoints kept in workdir/checkpoints
     # A loss above divergence_factor x the model's running level (median |loss| of its
-    # last 10 logged rows) stops the run like a NaN (train._check_finite); inf = never.
+    # last 10 logged rows) stops the run like a NaN (watch.check_finite); inf = never.
     config.divergence_factor = 1e4
     config.mig_every_epochs = 10  # MIG of the encoder mean while training; 0 = never
     config.mig_num_samples = 10000  # fixed random subset of the full grid

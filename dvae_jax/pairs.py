@@ -47,7 +47,7 @@ from dvae_jax.errors import ConfigError
 LAWS = ("exact", "dlib")
 NUM_TRIES = 16  # candidates per pair; see the module docstring for the failure odds
 # Folded into a model's step key for its pairs (the step key itself stays the VAE's noise);
-# distinct from train_state's INIT_TAG/DISC_TAG and train.py's SHUFFLE_TAG/MIG_TAG.
+# distinct from train_state's INIT_TAG/DISC_TAG and train.py's SHUFFLE_TAG and watch.py's MIG_TAG.
 PAIRS_TAG = 0xFFFF_FFFB
 
 

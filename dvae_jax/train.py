@@ -57,13 +57,11 @@ from dvae_jax import (
     pairs,
     sharding,
     train_state,
+    watch,
 )
-from dvae_jax import metrics as metrics_lib
 from dvae_jax import robot as robot_lib
-from dvae_jax.errors import TrainingDiverged
 
 SHUFFLE_TAG = 0xFFFF_FFFE  # fold_in tags far above any step count, as train_state's
-MIG_TAG = 0xFFFF_FFFD  # folded into the base key: the fixed MIG subset of the grid
 
 
 @dataclasses.dataclass(frozen=True)
@@ -295,28 +293,6 @@ def chunk_batches(model_key, train_x, start, setup: Setup):
 # --- the loop -------------------------------------------------------------------------
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _encode_mean(model: models.VAE, params, x):
-    return model.apply({"params": params}, x, method=models.VAE.encode)[0]
-
-
-def _mig_probe(config, dataset, model):
-    """``params [M, ...] -> MIG [M]``: the encoder mean on a fixed random subset of the
-    full grid (the same subset for every model and every epoch)."""
-    n = dataset.joints.shape[0]
-    key = jax.random.fold_in(jax.random.key(int(config.seed)), MIG_TAG)
-    pick = jax.random.choice(key, n, (min(int(config.mig_num_samples), n),), replace=False)
-    x, factors = dataset.joints[pick], np.asarray(dataset.factors[pick])
-
-    def probe(params):
-        num_models = jax.tree.leaves(params)[0].shape[0]
-        one = [jax.tree.map(lambda a, m=m: a[m], params) for m in range(num_models)]
-        codes = [np.asarray(_encode_mean(model, p, x)) for p in one]
-        return np.asarray([metrics_lib.mig(c, factors) for c in codes])
-
-    return probe
-
-
 def jit_chunk(placement: sharding.Placement):
     """:func:`train_chunk` under jit, states donated. The inputs arrive placed; the new
     states keep the model sharding and the metrics come back replicated, so every process
@@ -327,64 +303,6 @@ def jit_chunk(placement: sharding.Placement):
         donate_argnums=0,
         out_shardings=(placement.models, placement.replicated),
     )
-
-
-RECENT_ROWS = 10  # logged losses per model that set its running level (_check_finite)
-
-
-def _check_finite(
-    loss, start: int, table: list[dict], spe: int, level=None, factor: float = np.inf
-) -> None:
-    """Stops the run at the first step where a model's loss is non-finite or diverged.
-
-    Diverged: |loss| > factor * level, level = the model's running loss level (the median
-    |loss| of its last RECENT_ROWS logged rows, at least 1 nat, :func:`_loss_levels`): a
-    jump by orders of magnitude that no healthy step makes (a diverging optimiser, or a
-    state restored as garbage), while the losses are still finite.
-
-    Args:
-      loss: [steps, M] host losses of a chunk, the first at step ``start``.
-      table: the models table. spe: steps per epoch.
-      level: [M] running levels (NaN where a model has none yet), or None.
-      factor: ``config.divergence_factor``.
-
-    Raises:
-      TrainingDiverged (a FloatingPointError) naming the step, the models and the values.
-    """
-    loss = np.asarray(loss)
-    bad = ~np.isfinite(loss)  # [steps, M]
-    limit = None
-    if level is not None:
-        limit = factor * np.asarray(level, np.float64)  # NaN level: no limit yet
-        with np.errstate(invalid="ignore"):
-            bad |= np.abs(loss) > np.where(np.isnan(limit), np.inf, limit)
-    if not bad.any():
-        return
-    k = int(np.flatnonzero(bad.any(axis=1))[0])
-    step = start + k
-    parts = []
-    for m in np.flatnonzero(bad[k]):
-        what = f"model {m} ({model_grid.describe_model(table[m])}): loss {loss[k, m]:.4g}"
-        if np.isfinite(loss[k, m]):
-            what += f" > {factor:g} x its running level {level[m]:.4g}"
-        parts.append(what)
-    kind = "Non-finite" if not np.isfinite(loss[k][bad[k]]).all() else "Diverged"
-    raise TrainingDiverged(
-        f"{kind} loss at step {step} (epoch {step // spe}) for {'; '.join(parts)}. Training "
-        "stopped; that state was not saved, the last good checkpoint is kept. Lower "
-        "learning_rate, or raise divergence_factor if such a jump is expected."
-    )
-
-
-def _loss_levels(rows: list[dict], num_models: int) -> np.ndarray:
-    """[M] running loss level: per model, the median |loss| of its last RECENT_ROWS rows
-    (metrics.jsonl rows: {"model", "loss"}), at least 1 nat; NaN without rows."""
-    out = np.full(num_models, np.nan)
-    for m in range(num_models):
-        recent = [abs(r["loss"]) for r in rows if r["model"] == m and np.isfinite(r["loss"])]
-        if recent:
-            out[m] = max(float(np.median(recent[-RECENT_ROWS:])), 1.0)
-    return out
 
 
 def train(config, workdir: str):
@@ -444,13 +362,13 @@ def train(config, workdir: str):
     logging.info("step %d of %d, chunks of %d steps", step, num_steps, k)
 
     every = int(config.mig_every_epochs)
-    mig = _mig_probe(config, dataset, setup.model) if every else None
+    mig = watch.mig_probe(config, dataset, setup.model) if every else None
     every = every if mig else 0
 
     chunk_fn = jit_chunk(placement)
     writer = log.MetricsWriter(workdir, step) if primary else None
     history = log.read_metrics(workdir) if writer else []  # rows <= step, after the writer
-    level, factor = _loss_levels(history, num_models), float(config.divergence_factor)
+    level, factor = watch.loss_levels(history, num_models), float(config.divergence_factor)
     progress = log.Progress(num_steps, num_models * bsz, step)
     pending, chunks = [], 0
     try:
@@ -460,7 +378,7 @@ def train(config, workdir: str):
                 states, hp, train_x, keys, jnp.int32(step), jnp.int32(end), space, setup=setup
             )
             metrics = {k: v[: end - step] for k, v in jax.device_get(metrics).items()}
-            _check_finite(metrics["loss"], step, table, spe, level, factor)
+            watch.check_finite(metrics["loss"], step, table, spe, level, factor)
             pending.append(metrics)
             prev, step, chunks = step, end, chunks + 1
             crossed = every and (step // spe) // every > (prev // spe) // every
@@ -472,8 +390,8 @@ def train(config, workdir: str):
                 rows = log.chunk_rows(step, step / spe, table, means, extra)
                 if writer:
                     writer.write(rows)
-                history = (history + rows)[-RECENT_ROWS * num_models :]
-                level = _loss_levels(history, num_models)
+                history = (history + rows)[-watch.RECENT_ROWS * num_models :]
+                level = watch.loss_levels(history, num_models)
                 rate, eta = progress.update(step)
                 log.progress_line(step, num_steps, step / spe, rate, eta, means)
                 pending = []

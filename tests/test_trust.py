@@ -4,7 +4,7 @@
   overshoot checked against the drawn canvas paths of every task);
 - check_workdir refuses a missing workdir for evaluate/replay and one that cannot be a
   writable folder, creating nothing;
-- _check_finite / _loss_levels on hand-made losses;
+- watch.check_finite / watch.loss_levels on hand-made losses;
 - quiet_libraries drops Orbax's INFO records (a real checkpoint save) and keeps ours.
 """
 
@@ -17,7 +17,7 @@ import pytest
 from absl import logging
 
 from configs import default, tiny
-from dvae_jax import checkpoint, config_checks, data, factor_grid, log, train
+from dvae_jax import checkpoint, config_checks, data, factor_grid, log, watch
 from dvae_jax.errors import ConfigError, TrainingDiverged
 
 
@@ -91,23 +91,23 @@ _TABLE = [{"index": 0, "beta": 1.0, "seed": 0}, {"index": 1, "beta": 5.0, "seed"
 def test_loss_levels_are_the_median_of_the_last_rows():
     rows = [{"model": 0, "loss": v} for v in [1e9] + list(range(100, 110))]  # 1e9 too old
     rows += [{"model": 1, "loss": -0.25}]  # |loss| with a floor of 1 nat
-    np.testing.assert_allclose(train._loss_levels(rows, 3), [104.5, 1.0, np.nan])
+    np.testing.assert_allclose(watch.loss_levels(rows, 3), [104.5, 1.0, np.nan])
 
 
 def test_check_finite_stops_at_the_first_jump_or_nan():
     level = np.array([100.0, np.nan])  # model 1 has no level yet: only non-finite counts
     ok = np.array([[150.0, 1e30], [999.0, 5.0]])
-    train._check_finite(ok, 10, _TABLE, 3, level, 10.0)  # 999 < 10 x 100
+    watch.check_finite(ok, 10, _TABLE, 3, level, 10.0)  # 999 < 10 x 100
     jump = np.array([[150.0, 1e30], [1001.0, 5.0], [np.nan, 5.0]])
     with pytest.raises(TrainingDiverged) as err:
-        train._check_finite(jump, 10, _TABLE, 3, level, 10.0)
+        watch.check_finite(jump, 10, _TABLE, 3, level, 10.0)
     assert str(err.value).startswith(
         "Diverged loss at step 11 (epoch 3) for model 0 (beta=1.0, seed=0): loss 1001 > 10 x "
         "its running level 100."
     )
     nan = np.array([[150.0, np.inf]])
     with pytest.raises(FloatingPointError, match=r"Non-finite loss at step 10 .*model 1 "):
-        train._check_finite(nan, 10, _TABLE, 3, level, 10.0)
+        watch.check_finite(nan, 10, _TABLE, 3, level, 10.0)
 
 
 @pytest.fixture
