@@ -9,6 +9,7 @@ The tiny run (3 epochs = 9 steps, a checkpoint per 2-step chunk, keep = 3) leave
 6, 8 and 9; it is trained once (module fixture) and each test works on a copy.
 """
 
+import gc
 import hashlib
 import json
 import os
@@ -23,6 +24,20 @@ from dvae_jax import checkpoint, log, model_grid, sharding, train, train_state
 from dvae_jax.errors import CheckpointError, ConfigError, TrainingDiverged
 from tests.trees import assert_trees_equal as _assert_trees_equal
 from tests.trees import host as _host
+
+# A restore of a damaged checkpoint fails in one array's read; Orbax leaves the other
+# arrays' read coroutines unawaited (and, once, a callback to its closed event loop), and
+# Python reports them when they are collected: as warnings of whichever later test is
+# running then. They are collected at the end of each test here, under this filter.
+pytestmark = pytest.mark.filterwarnings(
+    "ignore:Exception ignored in:pytest.PytestUnraisableExceptionWarning"
+)
+
+
+@pytest.fixture(autouse=True)
+def _collect_abandoned_reads():
+    yield
+    gc.collect()
 
 
 @pytest.fixture(scope="module")
