@@ -12,6 +12,10 @@
 # 580 s unless set; the sweeps checkpoint every CKPT_CHUNKS chunks, 20 unless set, so
 # that a stage cut by its limit loses at most 10,000 steps; SWEEP_EXTRA is appended to
 # their flags, e.g. SWEEP_EXTRA=--config.eval.device_padded_classifiers=True.)
+# A full session's budget (1,800 s) holds, with one start and no failed one: sweep_bf16
+# (SWEEP_S=575), then on the warm machine STAGES=suite,levers2,sweep_bf16 with
+# SUITE_LAYOUTS=1:0,0:1 SUITE_S=170 LEVERS_BF16=base,gather_unroll2 LEVERS_F32=base
+# LEVERS_S=110 SWEEP_S=290 (the sweep resumes and evaluates), then sweep_f32 twice.
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:${PYTHONPATH:-}
 log() { echo "== $(date -u +%H:%M:%S) $*"; }
