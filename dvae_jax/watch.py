@@ -1,9 +1,9 @@
 """What the training loop checks between chunks: the divergence stop and the MIG probe.
 
 Divergence (:func:`check_finite`): a chunk's host losses [steps, M] stop the run at the
-first non-finite loss, or at one more than ``config.divergence_factor`` times its model's
-running level (:func:`loss_levels`, from the last logged rows of metrics.jsonl). The state
-of that chunk is not saved; the last good checkpoint stays.
+first loss that is non-finite or above ``config.divergence_factor`` times its model's
+running level (:func:`loss_levels`, from the last logged rows of metrics.jsonl). That
+chunk's state is not saved; the last good checkpoint stays.
 
 MIG probe (:func:`mig_probe`, ``config.mig_every_epochs``): MIG of every model on the
 encoder means of one fixed random subset of the full grid, the same subset for every
