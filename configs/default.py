@@ -101,9 +101,9 @@ def get_config() -> ml_collections.ConfigDict:
     # The chunk's layout, speed only (a model is the same to float rounding; another layout
     # is another XLA program; tests/test_train_layout.py): lax.scan's unroll factor, and
     # where each step's batch is gathered, "step" (inside the scan) or "chunk" (all K
-    # batches before it; single-task objectives only). On the
-    # H100 the chunk gather gave 1.03x in bfloat16 at M = 16 and, with unroll 2 and a flat
-    # Adam, 1.10x (experiments/results/train_gpu.md); the defaults are the measured base.
+    # batches before it; single-task objectives only). On the H100 the chunk gather gave
+    # 1.03x in bfloat16 at M = 16 and, with unroll 2 and a flat Adam, 1.10x
+    # (experiments/results/train_gpu.md); the defaults are the measured base.
     config.scan_unroll = 1
     config.batch_gather = "step"
     config.log_every_chunks = 1  # a log line and one metrics.jsonl row per model
