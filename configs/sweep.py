@@ -3,16 +3,17 @@
     python -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep
 
 Batch 128 per model, 100 epochs of the full grid. Models with the same seed id share
-their initial parameters and data order across beta. Runtime on one H100 (target:
-training < 10 min, >= 2.5e6 samples/s in total, DESIGN 8): with --config.num_seeds=3
---config.dtype=bfloat16 (9 models, Table 3's run) the 100 epochs trained in 7 min 30 s
-at 1.81e6 samples/s in total on 2026-12-13 (experiments/results/table3/) and in
-7 min 44 s at 1.78e6 on 2026-12-21 (experiments/results/table3_2026-12-21/). These
-defaults (15 models, float32) were not timed end to end: the benchmark's M = 16 rates
-of 2026-12-21 (1.84e6 samples/s in float32, 2.47e6 in bfloat16;
-experiments/results/train_gpu.md) give ~12.0 min of training in float32 and ~9.0 min in
-bfloat16. The whole evaluation of 15 models, vmapped on the device, took 117.8 s on the
-H100 on a first call (experiments/results/evaluate_gpu.md).
+their initial parameters and data order across beta. Measured end to end (training
+from the run's own log, then the whole evaluation) on one H200 on 2026-12-22, in two
+device calls joined by a resume (experiments/results/train_gpu.md, evaluate_gpu.md):
+these defaults (15 models, float32) trained in 11 min 36 s (1.91e6 samples/s in total),
+about 12.8 min in all; with --config.dtype=bfloat16 in 9 min 22 s (2.36e6 samples/s)
+with a 57.4 s first-call evaluation, about 10.6 min in all. On the H100 (DESIGN 8:
+training < 10 min): with --config.num_seeds=3 --config.dtype=bfloat16 (9 models,
+Table 3's run) the 100 epochs trained in 7 min 30 s at 1.81e6 samples/s on 2026-12-13
+(experiments/results/table3/) and in 7 min 44 s at 1.78e6 on 2026-12-21
+(experiments/results/table3_2026-12-21/). --config.batch_gather=chunk
+--config.scan_unroll=2 ran the M = 16 bfloat16 benchmark 1.10x faster on the H200.
 Other grids: --config.betas='(1.,2.,4.,8.,16.)' --config.num_seeds=3.
 """
 
