@@ -102,8 +102,9 @@ def get_config() -> ml_collections.ConfigDict:
     # is another XLA program; tests/test_train_layout.py): lax.scan's unroll factor, and
     # where each step's batch is gathered, "step" (inside the scan) or "chunk" (all K
     # batches before it; single-task objectives only). On the H100 the chunk gather gave
-    # 1.03x in bfloat16 at M = 16 and, with unroll 2 and a flat Adam, 1.10x
-    # (experiments/results/train_gpu.md); the defaults are the measured base.
+    # 1.03x in bfloat16 at M = 16 and, with unroll 2 and a flat Adam, 1.10x; on an H200
+    # the gather with unroll 2 alone 1.10x (experiments/results/train_gpu.md). The
+    # defaults are the measured base (float32 and a GPU loss curve not yet checked).
     config.scan_unroll = 1
     config.batch_gather = "step"
     config.log_every_chunks = 1  # a log line and one metrics.jsonl row per model
@@ -154,12 +155,14 @@ def get_config() -> ml_collections.ConfigDict:
     ev.metrics_backend = "auto"
     # The device suite's SAP and explicitness: all factors as one solver padded to the
     # largest class count (one program to compile instead of one per factor; the same
-    # scores, more work per call). Off: on this CPU it shortens the compile and doubles the
-    # run (experiments/results/evaluate_cpu.md); on a GPU not yet measured.
-    ev.device_padded_classifiers = False
+    # scores, more work per call). None = padded on an accelerator (an H200's first call of
+    # the 15-model suite, with the threads below: 0.38x) and per factor on a CPU (there it
+    # shortens the compile and doubles the run); True / False force it
+    # (experiments/results/evaluate_gpu.md, evaluate_cpu.md).
+    ev.device_padded_classifiers = ml_collections.config_dict.placeholder(bool)
     # Device metrics called at once on threads, so that their compiles overlap (the same
     # scores): n >= 1, or 0 = one per metric on an accelerator and 1 on a CPU.
-    ev.device_suite_workers = 1
+    ev.device_suite_workers = 0
     ev.task_space_tasks = 64  # test tasks of the task-space traversal metric; 0 = off
     ev.ring_traversal_steps = 16  # angles once round the orientation ring (task space)
     ev.replay = False  # MJX-replay the decoded mean paths of the ISO tasks (replay/)

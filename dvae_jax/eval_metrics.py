@@ -195,6 +195,16 @@ def suite_workers(setting: int) -> int:
     return 1 if jax.default_backend() == "cpu" else len(DEVICE_ORDER)
 
 
+def padded_classifiers(setting) -> bool:
+    """``eval.device_padded_classifiers``: True or False as given; None (the default) =
+    padded on an accelerator, where SAP's and explicitness's first calls are mostly
+    compile, and one solver per factor on a CPU, where the padded run costs more than the
+    compile it saves (README, "Disentanglement metrics")."""
+    if setting is None:
+        return jax.default_backend() != "cpu"
+    return bool(setting)
+
+
 def disentanglement(
     encode_fn,
     params,

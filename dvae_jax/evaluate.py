@@ -185,7 +185,7 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
             overrides,
             backend=str(ev.metrics_backend),
             batch=int(ev.decode_batch),
-            padded=bool(ev.device_padded_classifiers),
+            padded=eval_metrics.padded_classifiers(ev.device_padded_classifiers),
             workers=eval_metrics.suite_workers(ev.device_suite_workers),
         )
         t0 = time.time()

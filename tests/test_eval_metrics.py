@@ -145,6 +145,18 @@ def test_suite_workers(monkeypatch):
         eval_metrics.suite_workers(-1)
 
 
+def test_padded_classifiers_default_follows_the_backend(monkeypatch):
+    # The default (None) pads where the H200 measured it faster and not on a CPU; a set
+    # value wins on either.
+    assert _config().eval.device_padded_classifiers is None
+    assert _config().eval.device_suite_workers == 0
+    for backend, auto in (("cpu", False), ("gpu", True), ("tpu", True)):
+        monkeypatch.setattr(jax, "default_backend", lambda b=backend: b)
+        assert eval_metrics.padded_classifiers(None) is auto
+        assert eval_metrics.padded_classifiers(True) is True
+        assert eval_metrics.padded_classifiers(False) is False
+
+
 @pytest.mark.parametrize("budget", [0, None])
 def test_device_and_host_backends_agree(setup, monkeypatch, budget):
     # "auto" on a CPU against the per-model host suite, on the same points. Budget 0 (as
