@@ -12,10 +12,15 @@
 # 580 s unless set; the sweeps checkpoint every CKPT_CHUNKS chunks, 20 unless set, so
 # that a stage cut by its limit loses at most 10,000 steps; SWEEP_EXTRA is appended to
 # their flags, e.g. SWEEP_EXTRA=--config.eval.device_padded_classifiers=True.)
-# A full session's budget (1,800 s) holds, with one start and no failed one: sweep_bf16
-# (SWEEP_S=575), then on the warm machine STAGES=suite,levers2,sweep_bf16 with
-# SUITE_LAYOUTS=1:0,0:1 SUITE_S=170 LEVERS_BF16=base,gather_unroll2 LEVERS_F32=base
-# LEVERS_S=110 SWEEP_S=290 (the sweep resumes and evaluates), then sweep_f32 twice.
+# Done on an H200 on 2026-12-22 (train_gpu.md, evaluate_gpu.md): both sweeps end to end,
+# the suite's two layouts, gather_unroll2 in bfloat16. What is left, two calls of ~8 min:
+#   STAGES=curves,suite SUITE_LAYOUTS=0:1,1:0 CURVES_S=400 SUITE_S=150   # #18's loss-curve
+#     check of gather_unroll2 (10 epochs x 2 layouts); #16's suite on an H100
+#   STAGES=levers2,cmdbuf LEVERS_M=15,16 LEVERS_BF16=base,unroll2,gather_unroll2 \
+#     LEVERS_F32=base,gather_unroll2 LEVERS_S=330 CMDBUF_S=180   # unroll 2 alone, float32,
+#     M padded 15 -> 16, command buffers on / default / off
+# (curves: CURVES_EPOCHS, CURVES_CONFIG and CURVES_EXTRA change the run; on a CPU, e.g.
+# CURVES_CONFIG=configs/tiny.py CURVES_EXTRA=--config.num_seeds=2 CURVES_EPOCHS=2.)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:${PYTHONPATH:-}
 log() { echo "== $(date -u +%H:%M:%S) $*"; }
@@ -33,7 +38,15 @@ has padded && log "padded classifiers, M=1 and M=15" && timeout 200 bash -c "pyt
 has suite && log "device suite first call, M=15: in turn, threads, padded, both" && timeout ${SUITE_S:-400} python3 -m experiments.bench_suite_first_call --models=15 --layouts=${SUITE_LAYOUTS:-1:0,0:0,1:1,0:1} 2>&1 | grep -v '^I1' | tee $OUT/suite_first_call.log
 # issue #18: the layout levers one by one and the two that keep the checkpoints (config fields);
 # LEVERS_BF16 / LEVERS_F32 choose the variants of each dtype
-has levers2 && log "levers one by one, M=16 bfloat16 and float32" && timeout ${LEVERS_S:-240} bash -c "python3 -m experiments.bench_train_floor --models=16 --dtype=bfloat16 --steps=500 --chunks=3 --variants=${LEVERS_BF16:-base,unroll2,chunk_gather,gather_unroll2}; python3 -m experiments.bench_train_floor --models=16 --dtype=float32 --steps=500 --chunks=3 --variants=${LEVERS_F32:-base,gather_unroll2}" 2>&1 | grep -v '^I1' | tee $OUT/levers2_m16.log
+has levers2 && log "levers one by one, M=${LEVERS_M:-16} bfloat16 and float32" && timeout ${LEVERS_S:-240} bash -c "python3 -m experiments.bench_train_floor --models=${LEVERS_M:-16} --dtype=bfloat16 --steps=500 --chunks=3 --variants=${LEVERS_BF16:-base,unroll2,chunk_gather,gather_unroll2}; python3 -m experiments.bench_train_floor --models=${LEVERS_M:-16} --dtype=float32 --steps=500 --chunks=3 --variants=${LEVERS_F32:-base,gather_unroll2}" 2>&1 | grep -v '^I1' | tee $OUT/levers2_m16.log
+# issue #18: XLA's command buffers for the current chunk: the default flags, every command
+# type with graphs of any size, and command buffers off (each a fresh process, one call)
+has cmdbuf && log "command buffers, M=16 bfloat16, base" && timeout ${CMDBUF_S:-200} bash -c 'for f in "" "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE --xla_gpu_graph_min_graph_size=1" "--xla_gpu_enable_command_buffer="; do XLA_FLAGS="$f" python3 -m experiments.bench_train_floor --models=16 --dtype=bfloat16 --steps=500 --chunks=3 --variants=base; done' 2>&1 | grep -v '^I1' | tee $OUT/cmdbuf_m16_bf16.log
+# issue #18: a changed default layout must keep a short run's loss curve within its seed noise:
+# CURVES_EPOCHS (10) epochs of CURVES_CONFIG (configs/sweep.py) in the current layout and with
+# the chunk gather + unroll 2, evaluation cut to its cheap stages, then the two curves compared
+CURVE_FLAGS="--config.num_epochs=${CURVES_EPOCHS:-10} --config.eval.disentanglement=False --config.eval.figures=False --config.eval.iso_executed=False --config.eval.task_space_tasks=0 ${CURVES_EXTRA:-}"
+has curves && log "loss curves, current layout against gather + unroll 2" && timeout ${CURVES_S:-500} bash -c "python3 -m dvae_jax.main --config=${CURVES_CONFIG:-configs/sweep.py} --workdir=runs/curves_base $CURVE_FLAGS && python3 -m dvae_jax.main --config=${CURVES_CONFIG:-configs/sweep.py} --workdir=runs/curves_gather_unroll2 --config.batch_gather=chunk --config.scan_unroll=2 $CURVE_FLAGS" 2>&1 | grep -E 'log.py|train.py|Error|error' | awk '!/samples\/s/ || ++n % 10 == 0' > $OUT/curves_train.log; has curves && python3 -m experiments.compare_loss_curves --a=runs/curves_base --b=runs/curves_gather_unroll2 --labels=base,gather_unroll2 --plot=$OUT/curves.png > $OUT/curves.md 2>&1; has curves && tail -3 $OUT/curves.md
 # issues #16 and #18: the 15-model sweep end to end (training, then the whole evaluation)
 has sweep_bf16 && log "configs/sweep.py end to end, bfloat16" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_bf16 --config.dtype=bfloat16 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_bf16.log
 has sweep_f32 && log "configs/sweep.py end to end, float32 (resumes runs/sweep_f32)" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_f32 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_f32.log
