@@ -40,8 +40,8 @@ def mig_probe(config, dataset, model):
     def probe(params):
         num_models = jax.tree.leaves(params)[0].shape[0]
         one = [jax.tree.map(lambda a, m=m: a[m], params) for m in range(num_models)]
-        codes = [np.asarray(_encode_mean(model, p, x)) for p in one]
-        return np.asarray([metrics_lib.mig(c, factors) for c in codes])
+        codes = [_encode_mean(model, p, x) for p in one]  # all dispatched, then read once
+        return np.asarray([metrics_lib.mig(c, factors) for c in jax.device_get(codes)])
 
     return probe
 

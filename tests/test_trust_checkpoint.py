@@ -28,10 +28,14 @@ from tests.trees import host as _host
 # A restore of a damaged checkpoint fails in one array's read; Orbax leaves the other
 # arrays' read coroutines unawaited (and, once, a callback to its closed event loop), and
 # Python reports them when they are collected: as warnings of whichever later test is
-# running then. They are collected at the end of each test here, under this filter.
-pytestmark = pytest.mark.filterwarnings(
-    "ignore:Exception ignored in:pytest.PytestUnraisableExceptionWarning"
-)
+# running then. They are collected at the end of each test here, under these filters
+# (the unawaited coroutine comes as a RuntimeWarning when gc finds it directly).
+pytestmark = [
+    pytest.mark.filterwarnings(
+        "ignore:Exception ignored in:pytest.PytestUnraisableExceptionWarning"
+    ),
+    pytest.mark.filterwarnings("ignore:coroutine '.*' was never awaited:RuntimeWarning"),
+]
 
 
 @pytest.fixture(autouse=True)
