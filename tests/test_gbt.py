@@ -159,14 +159,17 @@ def test_several_targets_equal_separate_fits():
 
 
 def test_chunking_and_threads_do_not_change_the_model(monkeypatch):
-    """Bit for bit: aggregates cut within a row (one feature per chunk), one worker
-    thread or two, and the scratch buffers reused across stages."""
-    from dvae_jax.metrics.gbt import layout, learner
+    """Bit for bit: aggregates cut within a row (one feature per chunk), the exact block
+    evaluation in chunks of 3 blocks, one worker thread or two, and the scratch buffers
+    reused across stages."""
+    from dvae_jax.metrics.gbt import layout, learner, search
 
     x, y0 = _problem(8, 600, 4, 4)
     _, y1 = _problem(9, 600, 4, 2)
     ref = fit_gbt(x, [y0, y1], n_estimators=8)
     monkeypatch.setattr(layout, "_AGGREGATE_CHUNK", 100)
+    monkeypatch.setattr(search, "_EVALUATE_CHUNK", 3)
+    monkeypatch.setattr(learner, "_MIN_GROUP_ROWS", 1)  # 5 rows: two groups on two threads
     for workers in (1, 2):
         monkeypatch.setattr(learner, "_WORKERS", workers)
         got = fit_gbt(x, [y0, y1], n_estimators=8)
@@ -174,6 +177,17 @@ def test_chunking_and_threads_do_not_change_the_model(monkeypatch):
             for field in ("feature", "threshold", "leaf_value", "train_raw"):
                 np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
             np.testing.assert_array_equal(a.feature_importances_, b.feature_importances_)
+
+
+def test_row_groups_split_only_large_fits(monkeypatch):
+    # Disjoint, in order, covering every row; a second group only from 2 x 4 rows.
+    from dvae_jax.metrics.gbt import learner
+
+    monkeypatch.setattr(learner, "_WORKERS", 2)
+    for rows, count in ((1, 1), (5, 1), (7, 1), (8, 2), (114, 2)):
+        groups = learner._row_groups(rows)
+        assert len(groups) == count, rows
+        np.testing.assert_array_equal(np.concatenate(groups), np.arange(rows))
 
 
 def test_single_class_raises():

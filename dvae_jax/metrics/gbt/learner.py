@@ -46,6 +46,11 @@ from dvae_jax.metrics.gbt.search import best_splits
 _IMPURITY_EPS = np.finfo(np.float64).eps  # scikit-learn's leaf test: impurity <= EPSILON
 _PURE_ROUNDING = 64 * np.finfo(np.float64).eps  # relative rounding error of an impurity
 _WORKERS = min(4, os.cpu_count() or 1)  # threads growing disjoint groups of trees
+# Fewest tree rows per thread's group: each group pays the per-level Python overhead of
+# _grow_stage under the GIL, so for few rows a second group costs more than it overlaps
+# (tiny.py's 5 rows: 1.7x slower on two; from 9 rows on par or faster;
+# experiments/bench_gbt_groups.py, experiments/results/metrics_cpu.md run 7).
+_MIN_GROUP_ROWS = 4
 _EXECUTOR = None
 
 
@@ -249,8 +254,10 @@ def _grow_stage(feats, grad, max_depth, prune, salt, row_ids, scratch=None):
 
 
 def _row_groups(num_rows):
-    """The disjoint groups of tree rows that grow in separate threads."""
-    return np.array_split(np.arange(num_rows), min(num_rows, _WORKERS))
+    """The disjoint groups of tree rows that grow in separate threads: up to _WORKERS, of
+    at least _MIN_GROUP_ROWS rows each (one group for fewer rows)."""
+    count = max(1, min(_WORKERS, num_rows // _MIN_GROUP_ROWS))
+    return np.array_split(np.arange(num_rows), count)
 
 
 def _grow_stages_parallel(

@@ -51,23 +51,52 @@ def _members(feats, node_sorted, rows, nodes, feat, blk):
     return node_sorted.reshape(-1)[_flat(feats, rows, feat, blk)] == nodes[:, None]
 
 
+_EVALUATE_CHUNK = 512  # blocks per pass: [chunk, b] temporaries that stay in cache
+
+
 def _evaluate(feats, sorted_grad, node_sorted, sb, nbefore, total, count, e):
     """Exact best candidate in each listed block; e = (row, node, feature, block) [E].
 
+    Runs in chunks of _EVALUATE_CHUNK blocks (each block's result is its own: the same
+    bits in any chunking); fresh [E, b] temporaries cost page faults on this VM (1.7x
+    on a level of 6,000 blocks, experiments/results/metrics_cpu.md).
+
     Returns (proxy [E], position [E]); proxy is -inf for a block without valid candidates.
     """
+    args = (feats, sorted_grad, node_sorted, sb, nbefore, total, count)
+    num = len(e[0])
+    if num <= _EVALUATE_CHUNK:
+        return _evaluate_chunk(*args, e)
+    parts = [
+        _evaluate_chunk(*args, tuple(a[i : i + _EVALUATE_CHUNK] for a in e))
+        for i in range(0, num, _EVALUATE_CHUNK)
+    ]
+    return tuple(np.concatenate(a) for a in zip(*parts, strict=True))
+
+
+def _evaluate_chunk(feats, sorted_grad, node_sorted, sb, nbefore, total, count, e):
+    """:func:`_evaluate` of one chunk of blocks."""
     rows, nodes, feat, blk = e
     b = feats.block
     npad = feats.perm.shape[1]
     pos = blk[:, None] * b + np.arange(b)
-    g = sorted_grad.reshape(-1)[_flat(feats, rows, feat, blk)]
-    member = _members(feats, node_sorted, rows, nodes, feat, blk)
+    flat = _flat(feats, rows, feat, blk)
+    g = sorted_grad.reshape(-1)[flat]
+    if node_sorted is None:
+        member = pos < feats.num_points
+    else:
+        member = node_sorted.reshape(-1)[flat] == nodes[:, None]
     gm = np.where(member, g, 0.0)
-    excl = np.zeros_like(gm)
-    np.cumsum(gm[:, :-1], axis=1, out=excl[:, 1:])
-    s = sb[rows, nodes, feat, blk][:, None] + excl
-    n_excl = np.zeros(gm.shape, dtype=np.int64)
-    np.cumsum(member[:, :-1], axis=1, out=n_excl[:, 1:])
+    # s: the exclusive prefix sum of the members' gradients, after the block's start sb.
+    s = np.empty_like(gm)
+    s[:, 0] = 0.0
+    np.cumsum(gm[:, :-1], axis=1, out=s[:, 1:])
+    s += sb[rows, nodes, feat, blk][:, None]
+    # Counts as float64 (exact below 2**53): the values NumPy's int -> float promotion
+    # gave every mixed operation below, converted once.
+    n_excl = np.empty(gm.shape)
+    n_excl[:, 0] = 0.0
+    np.cumsum(member[:, :-1], axis=1, dtype=np.float64, out=n_excl[:, 1:])
     n_excl += nbefore[rows, nodes, feat, blk][:, None]
     ok = member & (n_excl >= 1)
     fpos = feat[:, None] * npad + pos
@@ -84,10 +113,15 @@ def _evaluate(feats, sorted_grad, node_sorted, sb, nbefore, total, count, e):
         tie_ok[ei, ci] = n_excl[ei, ci] == n_at_w
     ok &= tie_ok
     t = total[rows, nodes][:, None]
-    n_node = count[rows, nodes][:, None]
-    n_left = np.maximum(n_excl, 1)
-    n_right = np.maximum(n_node - n_excl, 1)
-    proxy = np.where(ok, s * s / n_left + (t - s) ** 2 / n_right, -np.inf)
+    n_node = count[rows, nodes][:, None].astype(np.float64)
+    # proxy = s²/n_left + (t − s)²/n_right, in place (the same operations and bits).
+    proxy = s * s
+    proxy /= np.maximum(n_excl, 1.0)
+    right = t - s
+    np.square(right, out=right)
+    right /= np.maximum(n_node - n_excl, 1.0)
+    proxy += right
+    proxy[~ok] = -np.inf
     col = np.argmax(proxy, axis=1)
     idx = np.arange(len(col))
     return proxy[idx, col], blk * b + col
