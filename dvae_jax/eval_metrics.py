@@ -328,6 +328,41 @@ def task_space_metric(
     return jax.device_get(result), values
 
 
+def start_task_space_compile(
+    config, encode_fn, decode_fn, params, joints, rows, robot, ring: bool
+) -> concurrent.futures.Future:
+    """Compiles :func:`task_space_metric` in a background thread, so that its compile
+    (a few seconds of one core on a CPU, ~6 s of a first call on an H200) overlaps the
+    stages before it.
+
+    It runs the metric once on the same tasks and shapes with stand-ins for the inputs
+    that come later: kl = 0 [M, L] and, if ``ring`` (the cyclic score runs; it gives a
+    pair from L >= 2 codes), ring_pair = (0, 1) per model. That fills jax.jit's cache for
+    the real call; the result is dropped. Wait on the Future before that call (two
+    threads compiling one program would each compile it). It never raises: a failure is
+    the real call's to report.
+    """
+
+    def warm():
+        try:
+            one = jax.tree.map(lambda a: a[0], params)
+            num_models = jax.tree.leaves(params)[0].shape[0]
+            latent = jax.eval_shape(lambda p: encode_fn(p, joints[:1])[0], one).shape[-1]
+            kl = np.zeros((num_models, latent), np.float32)
+            pair = None
+            if ring and latent >= 2:
+                pair = np.tile(np.asarray([[0, 1]], np.int32), (num_models, 1))
+            args = (config, encode_fn, decode_fn, params, joints, rows, kl, robot)
+            task_space_metric(*args, ring_pair=pair)
+        except Exception as err:  # the real call raises it again
+            logging.info("task-space compile ahead of time failed (%s); compiling later", err)
+
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="task-space")
+    future = pool.submit(warm)
+    pool.shutdown(wait=False)
+    return future
+
+
 # task_space.summarize's fields that hold a factor's name (None: no factor), not a number.
 NAME_KEYS = ("task_ring_controls",)
 
