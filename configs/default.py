@@ -164,6 +164,11 @@ def get_config() -> ml_collections.ConfigDict:
     # scores): n >= 1, or 0 = one per metric on an accelerator and 1 on a CPU.
     ev.device_suite_workers = 0
     ev.task_space_tasks = 64  # test tasks of the task-space traversal metric; 0 = off
+    # Compile the traversal on a background thread from the start of the evaluation (the
+    # same scores). None = on an accelerator, where host cores are free (not yet measured
+    # there), and not on a CPU, where it made quick.py's evaluation slower (0.9x,
+    # experiments/results/evaluate_cpu.md); True / False force it.
+    ev.task_space_compile_ahead = ml_collections.config_dict.placeholder(bool)
     ev.ring_traversal_steps = 16  # angles once round the orientation ring (task space)
     ev.replay = False  # MJX-replay the decoded mean paths of the ISO tasks (replay/)
     # ISO 9283 also with attained = the MJX-executed pen tip (replay.models.iso_executed):

@@ -205,6 +205,15 @@ def padded_classifiers(setting) -> bool:
     return bool(setting)
 
 
+def compile_ahead(setting) -> bool:
+    """``eval.task_space_compile_ahead``: True or False as given; None (the default) = on
+    an accelerator, off on a CPU (there the background compile slows the stages it
+    overlaps; README, "Task space")."""
+    if setting is None:
+        return jax.default_backend() != "cpu"
+    return bool(setting)
+
+
 def disentanglement(
     encode_fn,
     params,

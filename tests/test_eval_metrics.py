@@ -155,6 +155,10 @@ def test_padded_classifiers_default_follows_the_backend(monkeypatch):
         assert eval_metrics.padded_classifiers(None) is auto
         assert eval_metrics.padded_classifiers(True) is True
         assert eval_metrics.padded_classifiers(False) is False
+        assert eval_metrics.compile_ahead(None) is auto
+        assert eval_metrics.compile_ahead(True) is True
+        assert eval_metrics.compile_ahead(False) is False
+    assert _config().eval.task_space_compile_ahead is None
 
 
 @pytest.mark.parametrize("budget", [0, None])
@@ -234,6 +238,7 @@ def test_report_has_task_space_and_ring_columns(setup, tmp_path):
     config, robot, dataset, test_idx, params = setup
     config = _config()
     config.eval.metrics_backend = "host"  # the backends agree (above); the columns here
+    config.eval.task_space_compile_ahead = True  # stand-ins that must not reach the report
     rep, ctx = evaluate.evaluate_models(config, _enc, _dec, params, MODELS, dataset, test_idx)
     report.write_report(rep, str(tmp_path))
     loaded = json.load(open(tmp_path / "report.json"))
