@@ -58,8 +58,9 @@ def _evaluate(feats, sorted_grad, node_sorted, sb, nbefore, total, count, e):
     """Exact best candidate in each listed block; e = (row, node, feature, block) [E].
 
     Runs in chunks of _EVALUATE_CHUNK blocks (each block's result is its own: the same
-    bits in any chunking); fresh [E, b] temporaries cost page faults on this VM (1.7x
-    on a level of 6,000 blocks, experiments/results/metrics_cpu.md).
+    bits in any chunking): fresh [E, b] temporaries of several MB cost page faults on this
+    VM (quick.py's DCI fits 1.2-1.6x faster for it; experiments/results/evaluate_cpu.md,
+    metrics_cpu.md run 7).
 
     Returns (proxy [E], position [E]); proxy is -inf for a block without valid candidates.
     """
