@@ -24,7 +24,6 @@ the z of every epoch against the bound.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -34,7 +33,7 @@ import numpy as np
 from absl import app, flags
 from scipy import stats
 
-from dvae_jax import model_grid, plots
+from dvae_jax import log, model_grid, plots
 
 _A = flags.DEFINE_string("a", None, "Run A: a workdir or its metrics.jsonl (the baseline).")
 _B = flags.DEFINE_string("b", None, "Run B: a workdir or its metrics.jsonl.")
@@ -48,8 +47,7 @@ def read_rows(path: str) -> list[dict]:
     """The rows of ``metrics.jsonl`` (``path`` is the file or the workdir holding it)."""
     if os.path.isdir(path):
         path = os.path.join(path, "metrics.jsonl")
-    with open(path) as f:
-        return [json.loads(line) for line in f if line.strip()]
+    return log.read_metrics_jsonl(path)
 
 
 def epoch_means(rows: list[dict], key: str) -> dict[str, dict[int, dict[int, float]]]:
@@ -87,7 +85,7 @@ def agreement(rows_a: list[dict], rows_b: list[dict], key: str = "loss") -> list
                 )
             a = np.array([ma[group][epoch][s] for s in seeds])
             b = np.array([mb[group][epoch][s] for s in seeds])
-            sa, sb = float(np.std(a, ddof=1)), float(np.std(b, ddof=1))
+            sa, sb = plots.seed_std(a), plots.seed_std(b)
             spread = math.sqrt((sa**2 + sb**2) / 2) * math.sqrt(2 / len(seeds))
             diff = float(np.mean(b) - np.mean(a))
             z = (
