@@ -23,7 +23,7 @@ from dvae_jax.errors import ConfigError
 
 _AT_LEAST_ONE = (
     "num_seeds batch_size num_epochs steps_per_chunk keep log_every_chunks "
-    "checkpoint_every_chunks mig_num_samples scan_unroll"
+    "checkpoint_every_chunks mig_num_samples"
 ).split()
 
 
@@ -44,13 +44,14 @@ def validate_config(config) -> tuple[np.ndarray, np.ndarray]:
     for name in _AT_LEAST_ONE:
         need(int(config[name]) >= 1, f"{name} = {config[name]} must be >= 1")
     need(int(config.mig_every_epochs) >= 0, "mig_every_epochs must be >= 0 (0 = never)")
+    need(int(config.scan_unroll) >= 0, "scan_unroll must be >= 0 (0 = by the batch gather)")
     need(
         config.sharding in sharding.MODES,
         f"sharding = {config.sharding!r} not in {sharding.MODES}",
     )
     need(
-        config.batch_gather in ("step", "chunk"),
-        f"batch_gather = {config.batch_gather!r}: choose step or chunk",
+        config.batch_gather in ("auto", "step", "chunk"),
+        f"batch_gather = {config.batch_gather!r}: choose auto, step or chunk",
     )
     entry = objectives.REGISTRY.get(config.objective)
     need(

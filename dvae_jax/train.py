@@ -85,6 +85,10 @@ class Setup:
     # start); "chunk" gathers every step's batch of the chunk before the scan.
     unroll: int = 1
     gather: str = "step"
+    # mask_tail: steps >= end leave the states as they were (a select per state leaf and
+    # step). False drops the mask: only for callers whose every chunk is whole (end - start
+    # >= K), experiments/train_variants.py's timed chunks.
+    mask_tail: bool = True
     # A "pairs" objective's pair law (objectives.pair_law: pairs.PairLaw); None for the
     # single-task objectives, whose batches are rows of the epoch permutation.
     pairs: Any = None
@@ -258,9 +262,10 @@ def train_chunk(states, hparams, train_x, model_keys, start, end, space=None, *,
         )
         # Masking instead of a cond: it fuses into the Adam update and only the last
         # chunk of a run has steps to drop.
-        keep = step < end
-        states = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new, states)
-        return (states, orders), metrics
+        if setup.mask_tail:
+            keep = step < end
+            new = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new, states)
+        return (new, orders), metrics
 
     num_models, k = model_keys.shape[0], setup.steps_per_chunk
     steps = jnp.arange(k, dtype=jnp.int32)
@@ -293,6 +298,21 @@ def chunk_batches(model_key, train_x, start, setup: Setup):
 # --- the loop -------------------------------------------------------------------------
 
 
+def chunk_layout(config) -> tuple[int, str]:
+    """(scan unroll, batch gather) of config's chunks, "auto" and 0 resolved.
+
+    batch_gather "auto": "chunk" (a chunk's batches gathered before its scan) on an
+    accelerator for a single-task objective, else "step": a "pairs" objective draws its
+    pairs per step, and on a CPU the chunk gather gained nothing. scan_unroll 0: 2 with
+    the chunk gather, 1 with the step gather (the pairs measured, configs/default.py).
+    """
+    gather = str(config.batch_gather)
+    if gather == "auto":
+        by_pairs = objectives.get(config.objective).input_kind == "pairs"
+        gather = "step" if by_pairs or jax.default_backend() == "cpu" else "chunk"
+    return int(config.scan_unroll) or (2 if gather == "chunk" else 1), gather
+
+
 def jit_chunk(placement: sharding.Placement):
     """:func:`train_chunk` under jit, states donated. The inputs arrive placed; the new
     states keep the model sharding and the metrics come back replicated, so every process
@@ -322,6 +342,7 @@ def train(config, workdir: str):
     num_models, bsz = len(table), int(config.batch_size)
     spe = len(train_idx) // bsz
     model, k = models.from_config(config), int(config.steps_per_chunk)
+    unroll, gather = chunk_layout(config)
     placement = sharding.plan(config, num_models)
     setup = Setup(
         model,
@@ -333,8 +354,8 @@ def train(config, workdir: str):
         aux=objectives.auxiliary_network(config),
         pairs=objectives.pair_law(config),
         options=objectives.forward_options(config),
-        unroll=int(config.scan_unroll),
-        gather=str(config.batch_gather),
+        unroll=unroll,
+        gather=gather,
     )
     # The sampler's view of the train split, built once (None for single tasks).
     space = None
@@ -359,7 +380,14 @@ def train(config, workdir: str):
     logging.info(
         "%d models (%s), %d train tasks, %d steps/epoch", num_models, grid, len(train_idx), spe
     )
-    logging.info("step %d of %d, chunks of %d steps", step, num_steps, k)
+    logging.info(
+        "step %d of %d, chunks of %d steps (scan unroll %d, %s gather)",
+        step,
+        num_steps,
+        k,
+        unroll,
+        gather,
+    )
 
     every = int(config.mig_every_epochs)
     mig = watch.mig_probe(config, dataset, setup.model) if every else None

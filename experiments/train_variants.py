@@ -17,6 +17,9 @@ import optax
 from dvae_jax import model_grid, models, train, train_state
 
 VARIANTS = {  # name -> (Setup overrides, flat Adam)
+    # Setup's own defaults: unroll 1 and the per-step gather, the trainer's layout until
+    # 2026-12-22 (since then configs/default.py's "auto" runs gather_unroll2 for the
+    # single-task objectives, and unroll 2 with the per-step gather for the pair ones)
     "base": ({}, False),
     "unroll2": ({"unroll": 2}, False),
     "unroll4": ({"unroll": 4}, False),
@@ -24,6 +27,9 @@ VARIANTS = {  # name -> (Setup overrides, flat Adam)
     # the two levers that leave the checkpoints' layout as it is (config.batch_gather,
     # config.scan_unroll)
     "gather_unroll2": ({"gather": "chunk", "unroll": 2}, False),
+    # the same without the per-step mask of a run's last chunk (Setup.mask_tail; the
+    # benchmarks' chunks are whole): what the mask's selects cost
+    "gather_unroll2_nomask": ({"gather": "chunk", "unroll": 2, "mask_tail": False}, False),
     "flat_adam": ({}, True),
     "all": ({"gather": "chunk", "unroll": 2}, True),
 }

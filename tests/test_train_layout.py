@@ -44,6 +44,23 @@ def test_chunk_gather_sees_the_rows_of_the_step_gather(k, monkeypatch):
     np.testing.assert_array_equal(seen["chunk"], seen["step"])
 
 
+def test_the_tail_mask_only_drops_the_steps_past_the_end(monkeypatch):
+    # Truth: the step counter, which _report_batch advances once per applied step.
+    monkeypatch.setattr(train, "train_step", _report_batch)
+    train_x = jnp.zeros((10, 2, 1))
+    keys = model_grid.model_keys(tiny.get_config(), [{"seed": s} for s in (0, 1)])
+    counts = {}
+    for mask_tail in (True, False):
+        setup = train.Setup(None, "none", 3, 3, 4, gather="chunk", mask_tail=mask_tail)
+        for end in (4, 2):  # a whole chunk, then a run's last chunk with 2 steps to drop
+            states = train_state.TrainState(
+                step=jnp.zeros(2, jnp.int32), params=jnp.zeros(2), opt_state=()
+            )
+            states, _ = train.train_chunk(states, {}, train_x, keys, 0, end, setup=setup)
+            counts[mask_tail, end] = np.asarray(states.step).tolist()
+    assert counts == {(True, 4): [4, 4], (False, 4): [4, 4], (True, 2): [2, 2], (False, 2): [4, 4]}
+
+
 def test_layout_options_leave_the_models_unchanged():
     config = tiny.get_config()
     table = model_grid.model_table(config)
@@ -76,9 +93,23 @@ def test_the_config_fields_choose_the_layout(tmp_path, monkeypatch):
 
     monkeypatch.setattr(train, "train_chunk", recording)
     config = tiny.get_config()
-    config.num_epochs, config.scan_unroll, config.batch_gather = 1, 2, "chunk"
+    config.num_epochs, config.scan_unroll, config.batch_gather = 1, 2, "chunk"  # not a CPU's
     train.train(config, str(tmp_path))
     assert seen == {(2, "chunk")}
+
+
+def test_the_auto_layout_gathers_per_chunk_on_an_accelerator_unless_pairs(monkeypatch):
+    # Truth: the objectives' input kinds ("pairs" for Ada-GVAE and the other weak ones)
+    # and the rule that unroll 0 follows the gather.
+    for backend, single in (("gpu", (2, "chunk")), ("tpu", (2, "chunk")), ("cpu", (1, "step"))):
+        monkeypatch.setattr(jax, "default_backend", lambda b=backend: b)
+        assert train.chunk_layout(tiny.get_config()) == single
+        assert train.chunk_layout(ada_gvae.get_config()) == (1, "step")
+        config = tiny.get_config()
+        config.batch_gather, config.scan_unroll = "chunk", 4
+        assert train.chunk_layout(config) == (4, "chunk")
+        config.batch_gather, config.scan_unroll = "step", 0
+        assert train.chunk_layout(config) == (1, "step")
 
 
 @pytest.mark.parametrize(
@@ -86,7 +117,7 @@ def test_the_config_fields_choose_the_layout(tmp_path, monkeypatch):
     [
         ("batch_gather", "batch", "beta_vae"),
         ("batch_gather", "chunk", "ada_gvae"),
-        ("scan_unroll", 0, "beta_vae"),
+        ("scan_unroll", -1, "beta_vae"),
     ],
 )
 def test_bad_layout_fields_are_config_errors(field, value, objective, tmp_path):
