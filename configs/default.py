@@ -100,13 +100,17 @@ def get_config() -> ml_collections.ConfigDict:
     config.steps_per_chunk = 500  # K steps per jitted lax.scan call; results do not depend on it
     # The chunk's layout, speed only (a model is the same to float rounding; another layout
     # is another XLA program; tests/test_train_layout.py): lax.scan's unroll factor, and
-    # where each step's batch is gathered, "step" (inside the scan) or "chunk" (all K
-    # batches before it; single-task objectives only). On the H100 the chunk gather gave
-    # 1.03x in bfloat16 at M = 16 and, with unroll 2 and a flat Adam, 1.10x; on an H200
-    # the gather with unroll 2 alone 1.10x (experiments/results/train_gpu.md). The
-    # defaults are the measured base (float32 and a GPU loss curve not yet checked).
-    config.scan_unroll = 1
-    config.batch_gather = "step"
+    # where each step's batch is gathered: "step" (inside the scan), "chunk" (all K
+    # batches before it; single-task objectives only) or "auto" = chunk on an accelerator
+    # for the single-task objectives, else step (the pair objectives draw their pairs per
+    # step); scan_unroll 0 = 2 with the chunk gather, 1 with the step gather
+    # (train.chunk_layout). The chunk gather with unroll 2 against the step gather with
+    # unroll 1: 1.11x at M = 16 in bfloat16 and 1.04x in float32 on the H100, with
+    # configs/sweep.py's 10-epoch loss curve within its seed noise; on this 2-core CPU
+    # 0.98-1.08x in two runs, within its noise (experiments/results/train_gpu.md,
+    # train_cpu.md).
+    config.scan_unroll = 0
+    config.batch_gather = "auto"
     config.log_every_chunks = 1  # a log line and one metrics.jsonl row per model
     config.checkpoint_every_chunks = 100  # and always at the end of the run
     config.keep = 3  # checkpoints kept in workdir/checkpoints
@@ -164,11 +168,6 @@ def get_config() -> ml_collections.ConfigDict:
     # scores): n >= 1, or 0 = one per metric on an accelerator and 1 on a CPU.
     ev.device_suite_workers = 0
     ev.task_space_tasks = 64  # test tasks of the task-space traversal metric; 0 = off
-    # Compile the traversal on a background thread from the start of the evaluation (the
-    # same scores). None = on an accelerator, where host cores are free (not yet measured
-    # there), and not on a CPU, where it made quick.py's evaluation slower (0.9x,
-    # experiments/results/evaluate_cpu.md); True / False force it.
-    ev.task_space_compile_ahead = ml_collections.config_dict.placeholder(bool)
     ev.ring_traversal_steps = 16  # angles once round the orientation ring (task space)
     ev.replay = False  # MJX-replay the decoded mean paths of the ISO tasks (replay/)
     # ISO 9283 also with attained = the MJX-executed pen tip (replay.models.iso_executed):

@@ -197,8 +197,7 @@ def suite_workers(setting: int) -> int:
 
 def on_accelerator_by_default(setting) -> bool:
     """A placeholder(bool) field whose None means "on an accelerator, off on a CPU"
-    (``eval.device_padded_classifiers``, ``eval.task_space_compile_ahead``); True or
-    False as given."""
+    (``eval.device_padded_classifiers``); True or False as given."""
     if setting is None:
         return jax.default_backend() != "cpu"
     return bool(setting)
@@ -209,13 +208,6 @@ def padded_classifiers(setting) -> bool:
     where SAP's and explicitness's first calls are mostly compile, and one solver per
     factor on a CPU, where the padded run costs more than the compile it saves (README,
     "Disentanglement metrics")."""
-    return on_accelerator_by_default(setting)
-
-
-def compile_ahead(setting) -> bool:
-    """``eval.task_space_compile_ahead``: None (the default) = on an accelerator, off on a
-    CPU, where the background compile slows the stages it overlaps (README, "Task
-    space")."""
     return on_accelerator_by_default(setting)
 
 
@@ -340,41 +332,6 @@ def task_space_metric(
         ring_steps=int(ev.ring_traversal_steps),
     )
     return jax.device_get(result), values
-
-
-def start_task_space_compile(
-    config, encode_fn, decode_fn, params, joints, rows, robot, ring: bool
-) -> concurrent.futures.Future:
-    """Compiles :func:`task_space_metric` in a background thread, so that its compile
-    (a few seconds of one core on a CPU, ~6 s of a first call on an H200) overlaps the
-    stages before it.
-
-    It runs the metric once on the same tasks and shapes with stand-ins for the inputs
-    that come later: kl = 0 [M, L] and, if ``ring`` (the cyclic score runs; it gives a
-    pair from L >= 2 codes), ring_pair = (0, 1) per model. That fills jax.jit's cache for
-    the real call; the result is dropped. Wait on the Future before that call (two
-    threads compiling one program would each compile it). It never raises: a failure is
-    the real call's to report.
-    """
-
-    def warm():
-        try:
-            one = jax.tree.map(lambda a: a[0], params)
-            num_models = jax.tree.leaves(params)[0].shape[0]
-            latent = jax.eval_shape(lambda p: encode_fn(p, joints[:1])[0], one).shape[-1]
-            kl = np.zeros((num_models, latent), np.float32)
-            pair = None
-            if ring and latent >= 2:
-                pair = np.tile(np.asarray([[0, 1]], np.int32), (num_models, 1))
-            args = (config, encode_fn, decode_fn, params, joints, rows, kl, robot)
-            task_space_metric(*args, ring_pair=pair)
-        except Exception as err:  # the real call raises it again
-            logging.info("task-space compile ahead of time failed (%s); compiling later", err)
-
-    pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="task-space")
-    future = pool.submit(warm)
-    pool.shutdown(wait=False)
-    return future
 
 
 # task_space.summarize's fields that hold a factor's name (None: no factor), not a number.

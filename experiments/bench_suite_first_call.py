@@ -40,6 +40,10 @@ SIZES = random_codes.SIZES
 # its tolerance (explicitness differed by 1.6e-7 at M = 2, 1,000 points), far inside
 # issue 16's 1e-3 for the learner-based scores.
 TOLERANCE = 1e-6
+# Beyond it a layout is reported and timed, up to issue 16's 1e-3 for the learner-based
+# scores: on an H100 a fresh process's βVAE train accuracy once differed by 1e-4 (one
+# point of 10,000; the GEMM kernels a process picks can move a point across a boundary).
+LEARNER_TOLERANCE = 1e-3
 
 
 def _names():
@@ -103,8 +107,10 @@ def main(argv):
         diff, key = max(
             (abs(a[k] - b[k]), k) for a, b in zip(out["rows"], base["rows"], strict=True) for k in a
         )
-        if diff > TOLERANCE:
+        if diff > LEARNER_TOLERANCE:
             raise SystemExit(f"layout {layout}: {key} differs from the baseline's by {diff}")
+        if diff > TOLERANCE:  # a GPU process may pick other kernels: a vote flips
+            print(f"layout {layout}: {key} differs from the baseline's by {diff:.1e}")
         print(
             f"workers:padded {layout}: first call {out['first']:.2f} s "
             f"({out['first'] / base['first']:.2f}x the first layout), "

@@ -13,14 +13,10 @@
 # that a stage cut by its limit loses at most 10,000 steps; SWEEP_EXTRA is appended to
 # their flags, e.g. SWEEP_EXTRA=--config.eval.device_padded_classifiers=True.)
 # Done on an H200 on 2026-12-22 (train_gpu.md, evaluate_gpu.md): both sweeps end to end,
-# the suite's two layouts, gather_unroll2 in bfloat16. What is left, three calls of ~7-8 min:
-#   STAGES=curves,suite SUITE_LAYOUTS=0:1,1:0 CURVES_S=400 SUITE_S=150   # #18's loss-curve
-#     check of gather_unroll2 (10 epochs x 2 layouts); #16's suite on an H100
-#   STAGES=levers2,cmdbuf LEVERS_M=15,16 LEVERS_BF16=base,unroll2,gather_unroll2 \
-#     LEVERS_F32=base,gather_unroll2 LEVERS_S=330 CMDBUF_S=180   # unroll 2 alone, float32,
-#     M padded 15 -> 16, command buffers on / default / off
-#   STAGES=ahead AHEAD_S=420   # #16: the task-space compile ahead, off / on, 15 models
-#     (on a CPU: AHEAD_FLAGS="--config=configs/tiny.py --workdir=/tmp/ahead" for a dry run)
+# the suite's two layouts, gather_unroll2 in bfloat16; then on an H100 the same day:
+# curves,suite, levers2,cmdbuf (LEVERS_M=15,16) and ahead (the task-space compile ahead,
+# since removed: no gain). Left: configs/sweep.py end to end on an H100 (sweep_f32 then
+# sweep_f32 again, resuming; ~13 min), the suite's in-turn layout on an H100.
 # (curves: CURVES_EPOCHS, CURVES_CONFIG and CURVES_EXTRA change the run; on a CPU, e.g.
 # CURVES_CONFIG=configs/tiny.py CURVES_EXTRA=--config.num_seeds=2 CURVES_EPOCHS=2.)
 set -uo pipefail
@@ -45,18 +41,14 @@ has levers2 && log "levers one by one, M=${LEVERS_M:-16} bfloat16 and float32" &
 # type with graphs of any size, and command buffers off (each a fresh process, one call)
 has cmdbuf && log "command buffers, M=16 bfloat16, base" && timeout ${CMDBUF_S:-200} bash -c 'for f in "" "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE --xla_gpu_graph_min_graph_size=1" "--xla_gpu_enable_command_buffer="; do XLA_FLAGS="$f" python3 -m experiments.bench_train_floor --models=16 --dtype=bfloat16 --steps=500 --chunks=3 --variants=base; done' 2>&1 | grep -v '^I1' | tee $OUT/cmdbuf_m16_bf16.log
 # issue #18: a changed default layout must keep a short run's loss curve within its seed noise:
-# CURVES_EPOCHS (10) epochs of CURVES_CONFIG (configs/sweep.py) in the current layout and with
-# the chunk gather + unroll 2, evaluation cut to its cheap stages, then the two curves compared
+# CURVES_EPOCHS (10) epochs of CURVES_CONFIG (configs/sweep.py) in the layout before 2026-12-22
+# (per-step gather, unroll 1) and with the chunk gather + unroll 2 (since then the accelerator
+# default), evaluation cut to its cheap stages, then the two curves compared
 CURVE_FLAGS="--config.num_epochs=${CURVES_EPOCHS:-10} --config.eval.disentanglement=False --config.eval.figures=False --config.eval.iso_executed=False --config.eval.task_space_tasks=0 ${CURVES_EXTRA:-}"
-has curves && log "loss curves, current layout against gather + unroll 2" && timeout ${CURVES_S:-500} bash -c "python3 -m dvae_jax.main --config=${CURVES_CONFIG:-configs/sweep.py} --workdir=runs/curves_base $CURVE_FLAGS && python3 -m dvae_jax.main --config=${CURVES_CONFIG:-configs/sweep.py} --workdir=runs/curves_gather_unroll2 --config.batch_gather=chunk --config.scan_unroll=2 $CURVE_FLAGS" 2>&1 | grep -E 'log.py|train.py|Error|error' | awk '!/samples\/s/ || ++n % 10 == 0' > $OUT/curves_train.log; has curves && python3 -m experiments.compare_loss_curves --a=runs/curves_base --b=runs/curves_gather_unroll2 --labels=base,gather_unroll2 --plot=$OUT/curves.png > $OUT/curves.md 2>&1; has curves && tail -3 $OUT/curves.md
+has curves && log "loss curves, per-step gather + unroll 1 against chunk gather + unroll 2" && timeout ${CURVES_S:-500} bash -c "python3 -m dvae_jax.main --config=${CURVES_CONFIG:-configs/sweep.py} --workdir=runs/curves_base --config.batch_gather=step --config.scan_unroll=1 $CURVE_FLAGS && python3 -m dvae_jax.main --config=${CURVES_CONFIG:-configs/sweep.py} --workdir=runs/curves_gather_unroll2 --config.batch_gather=chunk --config.scan_unroll=2 $CURVE_FLAGS" 2>&1 | grep -E 'log.py|train.py|Error|error' | awk '!/samples\/s/ || ++n % 10 == 0' > $OUT/curves_train.log; has curves && python3 -m experiments.compare_loss_curves --a=runs/curves_base --b=runs/curves_gather_unroll2 --labels=base,gather_unroll2 --plot=$OUT/curves.png > $OUT/curves.md 2>&1; has curves && tail -3 $OUT/curves.md
 # issues #16 and #18: the 15-model sweep end to end (training, then the whole evaluation)
 has sweep_bf16 && log "configs/sweep.py end to end, bfloat16" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_bf16 --config.dtype=bfloat16 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_bf16.log
 has sweep_f32 && log "configs/sweep.py end to end, float32 (resumes runs/sweep_f32)" && timeout ${SWEEP_S:-580} python3 -m dvae_jax.main --config=configs/sweep.py --workdir=runs/sweep_f32 --config.checkpoint_every_chunks=${CKPT_CHUNKS:-20} ${SWEEP_EXTRA:-} 2>&1 | grep -v -E 'orbax|checkpoint_manager|async_|atomicity|deleter|ocdbt|metadata' | awk '!/samples\/s/ || ++n % 50 == 0' > $OUT/sweep_f32.log
-# issue #16: the task-space compile ahead (eval.task_space_compile_ahead, None = on here) on a
-# 15-model evaluation's first call: one epoch of configs/sweep.py in bfloat16, then its
-# whole evaluation in fresh processes with empty compilation caches, off, on, off, on
-AHEAD_FLAGS=${AHEAD_FLAGS:-"--config=configs/sweep.py --workdir=runs/ahead --config.dtype=bfloat16"}
-has ahead && log "task-space compile ahead: off / on, 15 models" && timeout ${AHEAD_S:-420} bash -c "python3 -m dvae_jax.main $AHEAD_FLAGS --config.num_epochs=1 --config.eval.figures=False --config.compilation_cache_dir=/tmp/cc_ahead0 > /dev/null 2>&1; for v in False True False True; do python3 -m dvae_jax.main $AHEAD_FLAGS --mode=evaluate --config.eval.force=True --config.eval.task_space_compile_ahead=\$v --config.compilation_cache_dir=/tmp/cc_ahead_\$RANDOM 2>&1 | grep -E 'evaluate.py|eval_metrics.py:2|decoding.py:175\] (rec|ISO 9283: 1000)' | sed \"s/^/ahead=\$v /\"; done" 2>&1 | tee $OUT/ahead.log
 # what a finished (or partly evaluated) sweep wrote, without its checkpoints (files back are few)
 for d in sweep_bf16 sweep_f32; do has $d && [ -d runs/$d ] && tar czf $OUT/${d}_workdir.tar.gz --exclude=checkpoints --exclude=checkpoints_corrupt -C runs $d; done
 log done

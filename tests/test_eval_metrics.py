@@ -155,10 +155,6 @@ def test_padded_classifiers_default_follows_the_backend(monkeypatch):
         assert eval_metrics.padded_classifiers(None) is auto
         assert eval_metrics.padded_classifiers(True) is True
         assert eval_metrics.padded_classifiers(False) is False
-        assert eval_metrics.compile_ahead(None) is auto
-        assert eval_metrics.compile_ahead(True) is True
-        assert eval_metrics.compile_ahead(False) is False
-    assert _config().eval.task_space_compile_ahead is None
 
 
 @pytest.mark.parametrize("budget", [0, None])
@@ -212,33 +208,10 @@ def test_cyclic_scores_read_migs_sample_with_or_without_grid_codes(setup):
     assert len({round(g["orientation_ring_score"], 6) for g in want}) > 1  # not degenerate
 
 
-def test_task_space_compile_ahead_fills_the_cache_of_the_real_call(setup):
-    # The background run on stand-in kl and ring pair compiles the program the real call
-    # then uses (one compile in all); its result is dropped, and a failing run (params
-    # without a model axis) does not raise.
-    config, robot, dataset, test_idx, params = setup
-    rows = np.asarray(test_idx[:8])
-    kl = np.full((3, L), 0.5, np.float32)
-    pair = np.asarray([[0, 1], [1, 2], [0, 2]], np.int32)
-    args = (config, _enc, _dec, params, dataset.joints, rows)
-    task_space._all_models.clear_cache()
-    eval_metrics.start_task_space_compile(*args, robot, ring=True).result()
-    assert task_space._all_models._cache_size() == 1
-    got, _ = eval_metrics.task_space_metric(*args, kl, robot, ring_pair=pair)
-    assert task_space._all_models._cache_size() == 1
-    task_space._all_models.clear_cache()
-    want, _ = eval_metrics.task_space_metric(*args, kl, robot, ring_pair=pair)
-    jax.tree.map(np.testing.assert_array_equal, got, want)
-    assert not np.array_equal(got["ring_pair"], np.tile([[0, 1]], (3, 1)))
-    broken = jax.tree.map(lambda a: a[0], params)
-    eval_metrics.start_task_space_compile(*args[:3], broken, *args[4:], robot, False).result()
-
-
 def test_report_has_task_space_and_ring_columns(setup, tmp_path):
     config, robot, dataset, test_idx, params = setup
     config = _config()
     config.eval.metrics_backend = "host"  # the backends agree (above); the columns here
-    config.eval.task_space_compile_ahead = True  # stand-ins that must not reach the report
     rep, ctx = evaluate.evaluate_models(config, _enc, _dec, params, MODELS, dataset, test_idx)
     report.write_report(rep, str(tmp_path))
     loaded = json.load(open(tmp_path / "report.json"))
