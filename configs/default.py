@@ -103,12 +103,12 @@ def get_config() -> ml_collections.ConfigDict:
     # where each step's batch is gathered: "step" (inside the scan), "chunk" (all K
     # batches before it; single-task objectives only) or "auto" = chunk on an accelerator
     # for the single-task objectives, else step (the pair objectives draw their pairs per
-    # step); scan_unroll 0 = 2 with the chunk gather, 1 with the step gather
-    # (train.chunk_layout). The chunk gather with unroll 2 against the step gather with
-    # unroll 1: 1.11x at M = 16 in bfloat16 and 1.04x in float32 on the H100, with
-    # configs/sweep.py's 10-epoch loss curve within its seed noise; on this 2-core CPU
-    # 0.98-1.08x in two runs, within its noise (experiments/results/train_gpu.md,
-    # train_cpu.md).
+    # step; sharding = "batch" is not measured with it); scan_unroll 0 = 2 with the chunk
+    # gather, 1 with the step gather (train.chunk_layout). The chunk gather with unroll 2
+    # against the step gather with unroll 1: 1.11x at M = 16 in bfloat16 and 1.04x in
+    # float32 on the H100, with configs/sweep.py's 10-epoch loss curve within its seed
+    # noise; on this 2-core CPU 0.98-1.08x in two runs, within its noise
+    # (experiments/results/train_gpu.md, train_cpu.md).
     config.scan_unroll = 0
     config.batch_gather = "auto"
     config.log_every_chunks = 1  # a log line and one metrics.jsonl row per model

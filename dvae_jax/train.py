@@ -260,8 +260,10 @@ def train_chunk(states, hparams, train_x, model_keys, start, end, space=None, *,
         new, orders, metrics = all_models(
             states, hparams, orders, model_keys, step, i == 0, batches
         )
-        # Masking instead of a cond: it fuses into the Adam update and only the last
-        # chunk of a run has steps to drop.
+        # Masking instead of a cond: only the last chunk of a run has steps to drop, and
+        # one program serves every chunk. Its selects cost ~1.5 % of an H100 step
+        # (experiments/results/train_gpu.md, gather_unroll2_nomask), about what a second
+        # program's compile for the last chunk would take back.
         if setup.mask_tail:
             keep = step < end
             new = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new, states)
@@ -303,13 +305,16 @@ def chunk_layout(config) -> tuple[int, str]:
 
     batch_gather "auto": "chunk" (a chunk's batches gathered before its scan) on an
     accelerator for a single-task objective, else "step": a "pairs" objective draws its
-    pairs per step, and on a CPU the chunk gather gained nothing. scan_unroll 0: 2 with
-    the chunk gather, 1 with the step gather (the pairs measured, configs/default.py).
+    pairs per step, on a CPU the chunk gather gained nothing, and under
+    ``sharding = "batch"`` (one model's batch split over devices) it is not measured.
+    scan_unroll 0: 2 with the chunk gather, 1 with the step gather (the two combinations
+    measured; configs/default.py).
     """
     gather = str(config.batch_gather)
     if gather == "auto":
         by_pairs = objectives.get(config.objective).input_kind == "pairs"
-        gather = "step" if by_pairs or jax.default_backend() == "cpu" else "chunk"
+        chunk = not by_pairs and jax.default_backend() != "cpu" and config.sharding != "batch"
+        gather = "chunk" if chunk else "step"
     return int(config.scan_unroll) or (2 if gather == "chunk" else 1), gather
 
 

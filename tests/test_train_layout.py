@@ -110,6 +110,8 @@ def test_the_auto_layout_gathers_per_chunk_on_an_accelerator_unless_pairs(monkey
         assert train.chunk_layout(config) == (4, "chunk")
         config.batch_gather, config.scan_unroll = "step", 0
         assert train.chunk_layout(config) == (1, "step")
+        config.batch_gather, config.sharding = "auto", "batch"  # a batch split over devices
+        assert train.chunk_layout(config) == (1, "step")
 
 
 @pytest.mark.parametrize(
