@@ -2,10 +2,13 @@
 the GIL), lower, XLA compile and run, for ``configs/tiny.py``'s batch (600 trajectories
 x 16 waypoints), then the same lowered program compiled with a few XLA options, each
 checked bit for bit against the default and timed against it in the same process.
+Last, whether compiles overlap: a small jitted draw (as the host βVAE's) compiled alone,
+then on the main thread while the replay program compiles on another.
 
     JAX_PLATFORMS=cpu python -m experiments.replay_compile_split
 """
 
+import threading
 import time
 
 import jax
@@ -57,6 +60,22 @@ def main(argv):
             for x, y in zip(jax.tree.leaves(out), jax.tree.leaves(ref), strict=True)
         )
         print(f"{opts}: compile {b - a:.2f} s, run {c - b:.2f} s, bit-identical {same}")
+
+    def small(i: int) -> float:  # a fresh program each time (another shape)
+        f = jax.jit(lambda k: jax.random.randint(k, (2**17 + i,), 0, 10).sum())
+        t = time.perf_counter()
+        jax.block_until_ready(f(jax.random.key(i)))
+        return time.perf_counter() - t
+
+    alone = [small(i) for i in range(3)]
+    background = threading.Thread(target=lowered.compile)
+    background.start()
+    beside = [small(10 + i) for i in range(3)]
+    background.join()
+    print(
+        "a small compile alone: " + ", ".join(f"{t:.2f}" for t in alone) + " s; beside the "
+        "replay's compile: " + ", ".join(f"{t:.2f}" for t in beside) + " s"
+    )
 
 
 if __name__ == "__main__":
