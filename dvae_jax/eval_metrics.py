@@ -195,20 +195,14 @@ def suite_workers(setting: int) -> int:
     return 1 if jax.default_backend() == "cpu" else len(DEVICE_ORDER)
 
 
-def on_accelerator_by_default(setting) -> bool:
-    """A placeholder(bool) field whose None means "on an accelerator, off on a CPU"
-    (``eval.device_padded_classifiers``); True or False as given."""
-    if setting is None:
-        return jax.default_backend() != "cpu"
-    return bool(setting)
-
-
 def padded_classifiers(setting) -> bool:
     """``eval.device_padded_classifiers``: None (the default) = padded on an accelerator,
     where SAP's and explicitness's first calls are mostly compile, and one solver per
     factor on a CPU, where the padded run costs more than the compile it saves (README,
-    "Disentanglement metrics")."""
-    return on_accelerator_by_default(setting)
+    "Disentanglement metrics"); True or False as given."""
+    if setting is None:
+        return jax.default_backend() != "cpu"
+    return bool(setting)
 
 
 def disentanglement(

@@ -148,9 +148,6 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
     rec_idx = dec_lib.select_tasks(test_idx, ev.num_rec_tasks, jax.random.fold_in(key, 0))
     iso_idx = dec_lib.select_tasks(test_idx, ev.num_test_tasks, jax.random.fold_in(key, 1))
     iso_key = jax.random.fold_in(key, 2)
-    task_idx = None
-    if ev.task_space_tasks > 0:
-        task_idx = dec_lib.select_tasks(test_idx, ev.task_space_tasks, jax.random.fold_in(key, 5))
 
     rec = dec_lib.reconstruction(
         encode_fn, decode_fn, params, joints, rec_idx, robot, ev.decode_batch
@@ -201,6 +198,7 @@ def evaluate_models(config, encode_fn, decode_fn, params, models_table, dataset,
     task, task_result, task_values = [{} for _ in rows], None, None
     if ev.task_space_tasks > 0:
         t0 = time.time()
+        task_idx = dec_lib.select_tasks(test_idx, ev.task_space_tasks, jax.random.fold_in(key, 5))
         pairs = [d.get("orientation_ring_pair") for d in dis]  # the cyclic score's
         task_result, task_values = eval_metrics.task_space_metric(
             config,

@@ -18,8 +18,8 @@ from dvae_jax import model_grid, models, train, train_state
 
 VARIANTS = {  # name -> (Setup overrides, flat Adam)
     # Setup's own defaults: unroll 1 and the per-step gather, the trainer's layout until
-    # 2026-12-22 (since then configs/default.py's "auto" runs gather_unroll2 for the
-    # single-task objectives, and unroll 2 with the per-step gather for the pair ones)
+    # 2026-12-22 (since then configs/default.py's "auto" runs gather_unroll2 on an
+    # accelerator for the single-task objectives; train.chunk_layout)
     "base": ({}, False),
     "unroll2": ({"unroll": 2}, False),
     "unroll4": ({"unroll": 4}, False),

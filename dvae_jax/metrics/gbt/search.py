@@ -43,12 +43,14 @@ def _flat(feats, rows, feat, blk):
     return base[:, None] + np.arange(feats.block)
 
 
-def _members(feats, node_sorted, rows, nodes, feat, blk):
-    """[E, b] membership of each listed block's positions in the listed node."""
+def _members(feats, node_sorted, rows, nodes, feat, blk, flat=None):
+    """[E, b] membership of each listed block's positions in the listed node; ``flat``:
+    the blocks' :func:`_flat` indices where the caller has them."""
     if node_sorted is None:
         pos = blk[:, None] * feats.block + np.arange(feats.block)
         return pos < feats.num_points
-    return node_sorted.reshape(-1)[_flat(feats, rows, feat, blk)] == nodes[:, None]
+    flat = _flat(feats, rows, feat, blk) if flat is None else flat
+    return node_sorted.reshape(-1)[flat] == nodes[:, None]
 
 
 _EVALUATE_CHUNK = 512  # blocks per pass: [chunk, b] temporaries that stay in cache
@@ -83,10 +85,7 @@ def _evaluate_chunk(feats, sorted_grad, node_sorted, sb, nbefore, total, count, 
     pos = blk[:, None] * b + np.arange(b)
     flat = _flat(feats, rows, feat, blk)
     g = sorted_grad.reshape(-1)[flat]
-    if node_sorted is None:
-        member = pos < feats.num_points
-    else:
-        member = node_sorted.reshape(-1)[flat] == nodes[:, None]
+    member = _members(feats, node_sorted, rows, nodes, feat, blk, flat)
     gm = np.where(member, g, 0.0)
     # s: the exclusive prefix sum of the members' gradients, after the block's start sb.
     s = np.empty_like(gm)
