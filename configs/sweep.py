@@ -15,9 +15,11 @@ Table 3's run) the 100 epochs trained in 7 min 30 s at 1.81e6 samples/s on 2026-
 (experiments/results/table3_2026-12-21/). Those runs used the chunk layout before
 2026-12-22; the default layout since (on an accelerator, the chunk gather with unroll 2)
 trained this sweep for 10 epochs at 1.87e6 samples/s against 1.79e6 on the H100 in
-float32 (1.04x; the M = 16 benchmark: 1.11x in bfloat16, 2.74e6 samples/s), so about
-11.8 min of training for the 100 epochs in float32 (estimated from that rate, not run);
-the whole evaluation of 15 trained models took 57.0-61.8 s on a first call there.
+float32 (1.04x; the M = 16 benchmark: 1.11x in bfloat16, 2.74e6 samples/s); the 100
+epochs in float32, run there later that day in the new layout (two device calls joined
+by a resume, a checkpoint every 20 chunks), trained in 13 min 15 s (1.67e6 samples/s
+over the run), about 15 min in all with its ~78 s first-call evaluation; the whole
+evaluation of 15 trained models took 57.0-61.8 s on a first call there.
 Other grids: --config.betas='(1.,2.,4.,8.,16.)' --config.num_seeds=3.
 """
 
