@@ -17,8 +17,10 @@ Each task's commanded path and joints are built from its factors in data.py.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -144,8 +146,15 @@ def factors_to_index(factors, sizes):
 
 def factor_values(classes, data_cfg):
     """Factor classes -> values: [N, K] int -> [N, K] float (shape index, scale, deg, units)."""
-    tables = _as_grid(data_cfg).value_tables()
-    classes = jnp.asarray(classes)
+    return _factor_values(jnp.asarray(classes), _as_grid(data_cfg))
+
+
+# One program per input shape: called eagerly (figures, report labels), the five table
+# lookups and the stack compiled one by one took 0.3-0.5 s per shape on a 2-core CPU's
+# first run, against ~0.07 s jitted.
+@functools.partial(jax.jit, static_argnums=1)
+def _factor_values(classes, grid: TaskGrid):
+    tables = grid.value_tables()
     cols = [jnp.asarray(t, jnp.float32)[classes[..., i]] for i, t in enumerate(tables)]
     return jnp.stack(cols, axis=-1)
 

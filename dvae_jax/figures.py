@@ -31,6 +31,9 @@ from absl import logging
 
 from dvae_jax import data, decoding, factor_grid, log, model_grid, plots
 
+# Fig. 8: panel centres 2.4 half-widths apart along a code's row (0.4 h between canvases).
+_PITCH = 2.4
+
 
 def _seed_note(models) -> str:
     """What Fig. 5's diamonds are: a mean ± std only where some value has several seeds."""
@@ -214,34 +217,66 @@ def fig8_traversals(
     paths, values, kl, inactive_kl, reference, half_width, path, title="", reference_label=""
 ) -> str:
     """Latent traversals: paths [L, S, T, 2] canvas units, values [S], kl [L] nats;
-    ``reference_label`` names the reference task (e.g. its factor values)."""
-    paths = np.asarray(paths)
+    ``reference_label`` names the reference task (e.g. its factor values).
+
+    One axes per code: its S canvases side by side, panel s shifted by s * ``_PITCH`` * h
+    along x (h = half_width), each row's paths, references, starts and grid one line
+    apiece. Drawn as L x S axes it was ~5x slower (most of it axes and ticks).
+    """
+    paths = np.asarray(paths, np.float64)
     num_codes, steps = paths.shape[:2]
-    # Every panel shows the same canvas square, so only the outer panels carry ticks.
-    fig, axes = plots.new_figure(num_codes, steps, panel_inches=1.35, margins=(0.8, 0.1, 0.3, 0.75))
+    h = float(half_width)
+    shifts = _PITCH * h * np.arange(steps)  # [S] x offset of each panel
+    span = (-1.05 * h, shifts[-1] + 1.05 * h)
+    panel = 1.2  # inches per canvas panel (2.1 h)
+    fig, axes = plots.new_figure(
+        num_codes,
+        1,
+        panel_inches=panel,
+        panel_width=panel * (span[1] - span[0]) / (2.1 * h),
+        margins=(0.8, 0.1, 0.35, 0.8),
+        spacing=(0.0, 0.12),
+    )
+    ticks = np.array([-h / 2, 0.0, h / 2])
+    offset = np.stack([shifts, np.zeros(steps)], -1)[:, None, :]  # [S, 1, 2]
+    square = np.array([[-h, -h], [h, -h], [h, h], [-h, h], [-h, -h]])
+    squares = _one_line(square + offset)
+    refs = _one_line(np.asarray(reference, np.float64) + offset)
+    grid_x, grid_y = _panel_grid(shifts, h, ticks)
     for l in range(num_codes):
-        active = kl[l] >= inactive_kl
-        for s in range(steps):
-            ax = axes[l, s]
-            plots.draw_canvas_paths(
-                ax,
-                paths[l, s],
-                reference=reference,
-                half_width=half_width,
-                mark_start=active,
-                axis_labels=False,
-                color=None if active else "0.6",
-                grid=False,
+        ax, active = axes[l, 0], kl[l] >= inactive_kl
+        row = paths[l] + offset  # [S, T, 2], each panel in its place
+        ax.plot(grid_x, grid_y, color="0.69", lw=0.3, alpha=0.5, zorder=0)
+        ax.plot(*squares.T, color="0.3", lw=0.8, zorder=0)
+        ax.plot(*refs.T, ls="--", lw=1.0, color=plots.REFERENCE_COLOR, zorder=1)
+        colour = plots.PATH_COLOR if active else "0.6"
+        ax.plot(*_one_line(row).T, lw=1.4, color=colour, zorder=2)
+        if active:  # each path's start and an arrow along its first segment
+            ax.plot(row[:, 0, 0], row[:, 0, 1], "o", ms=4, color=plots.START_COLOR, zorder=3)
+            if paths.shape[2] > 1:
+                tips = row[:, max(1, paths.shape[2] // 12)]
+                for start, tip in zip(row[:, 0], tips, strict=True):
+                    arrow = dict(plots.START_ARROW)
+                    ax.annotate("", xy=tip, xytext=start, arrowprops=arrow, zorder=3)
+        ax.set_xlim(*span)
+        ax.set_ylim(-1.05 * h, 1.05 * h)
+        ax.set_aspect("equal")
+        ax.set_frame_on(False)
+        ax.set_yticks(ticks)
+        if l == num_codes - 1:
+            ax.set_xticks(
+                (shifts[:, None] + ticks).ravel(),
+                [f"{t:g}".replace("-", "\N{MINUS SIGN}") for t in ticks] * steps,
             )
-            plots.sparse_canvas_ticks(ax, half_width, l == num_codes - 1, s == 0)
-            ax.tick_params(labelsize=5)
-            if l == 0:
-                ax.set_title(f"z = {values[s]:+.2g}", fontsize=7)
-            if s == 0:
-                state = "" if active else "\ninactive"
-                ax.set_ylabel(
-                    f"z{l}  KL {kl[l]:.2g}{state}", fontsize=7, color="k" if active else "0.5"
-                )
+        else:
+            ax.set_xticks([])
+        ax.tick_params(labelsize=5)
+        if l == 0:
+            for s in range(steps):
+                label = f"z = {values[s]:+.2g}"
+                ax.text(shifts[s], 1.08 * h, label, ha="center", va="bottom", fontsize=7)
+        state = "" if active else "\ninactive"
+        ax.set_ylabel(f"z{l}  KL {kl[l]:.2g}{state}", fontsize=7, color="k" if active else "0.5")
     fig.suptitle(
         f"Latent traversals {title}\nrow l: z_l swept, other codes at the reference task's μ"
         f" (dashed{'; ' + reference_label if reference_label else ''}); grey: mean KL"
@@ -249,6 +284,27 @@ def fig8_traversals(
         fontsize=8,
     )
     return plots.save_figure(fig, path, dpi=100)
+
+
+def _one_line(panels):
+    """[S, T, 2] panels -> [S * (T + 1), 2]: one line, a NaN row between panels
+    (matplotlib breaks a line at NaN), so a row of S panels is one artist."""
+    panels = np.asarray(panels, np.float64)
+    out = np.full((panels.shape[0], panels.shape[1] + 1, 2), np.nan)
+    out[:, :-1] = panels
+    return out.reshape(-1, 2)
+
+
+def _panel_grid(shifts, h, ticks):
+    """Grid lines at ``ticks`` inside each panel (±1.05 h), as one NaN-separated line."""
+    segments = []
+    for x0 in shifts:
+        for t in ticks:
+            segments.append([(x0 - 1.05 * h, t), (x0 + 1.05 * h, t)])  # horizontal
+            segments.append([(x0 + t, -1.05 * h), (x0 + t, 1.05 * h)])  # vertical
+    lines = np.full((len(segments), 3, 2), np.nan)
+    lines[:, :2] = np.asarray(segments)
+    return lines.reshape(-1, 2).T
 
 
 def fig9_xy(commanded, samples, mean, accuracy, repeatability, labels, path, title="") -> str:
@@ -372,7 +428,7 @@ def write_figures(config, workdir: str, report: dict, ctx) -> list[str]:
     labels9 = [shape_names[int(factors[r, 0])] for r in rows9]
     sizes = factor_grid.factor_sizes(cfg_data)
     ref_classes = factor_grid.reference_classes(ev.traversal_factors, sizes)
-    ref_row = int(factor_grid.factors_to_index(np.asarray([ref_classes]), sizes)[0])
+    ref_row = int(np.ravel_multi_index(ref_classes, sizes))  # = factor_grid.factors_to_index
     ref_label = "reference: " + factor_grid.describe_task(ref_classes, cfg_data)
     pos7 = np.asarray(factor_grid.factor_values(factors[rows7], cfg_data))[:, 3:5]
     values = jnp.linspace(*(float(v) for v in ev.traversal_range), int(ev.traversal_steps))

@@ -12,10 +12,11 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-# Start point and path colours shared by every canvas figure.
-_PATH_COLOR = "tab:blue"
-_REFERENCE_COLOR = "0.55"
-_START_COLOR = "tab:red"
+# Path, reference and start styles shared by every canvas figure (and Fig. 8's rows).
+PATH_COLOR = "tab:blue"
+REFERENCE_COLOR = "0.55"
+START_COLOR = "tab:red"
+START_ARROW = {"arrowstyle": "-|>", "color": START_COLOR, "lw": 1.2, "mutation_scale": 12}
 
 
 def colours(values) -> dict:
@@ -40,9 +41,13 @@ def new_figure(
     panel_inches: float = 2.6,
     margins=None,
     spacing=(0.15, 0.08),
+    panel_width: float | None = None,
     **subplot_kw,
 ):
     """A Figure with a [rows, cols] grid of axes (always a 2-D array of Axes).
+
+    panel_inches: each panel's height, and its width unless ``panel_width`` (inches) is
+    given (e.g. Fig. 8's rows, each a strip of canvases).
 
     margins: None lays the figure out with matplotlib's constrained layout (which sizes
     every label, seconds for a grid of ~100 panels); or (left, right, bottom, top) in
@@ -50,7 +55,7 @@ def new_figure(
     hspace) between panels, as fractions of a panel (with margins only): the default
     sets them close together, for grids whose inner panels have no tick labels (Fig. 8).
     """
-    size = (panel_inches * cols, panel_inches * rows)
+    size = ((panel_width or panel_inches) * cols, panel_inches * rows)
     if margins is None:
         fig = Figure(figsize=size, layout="constrained")
     else:
@@ -88,7 +93,6 @@ def draw_canvas_paths(
     labels=None,
     color: str | None = None,
     axis_labels: bool = True,
-    grid: bool = True,
 ):
     """Draws pen paths on the square drawing canvas.
 
@@ -104,8 +108,6 @@ def draw_canvas_paths(
       labels: optional N legend labels.
       color: one colour for every path (default: blue for one path, a colour cycle else).
       axis_labels: label x and y with units.
-      grid: matplotlib's grid at the tick positions (``sparse_canvas_ticks`` draws a
-        cheaper one for grids of many panels).
     """
     paths = np.asarray(paths, dtype=np.float64)
     paths = paths[None] if paths.ndim == 2 else paths
@@ -113,24 +115,19 @@ def draw_canvas_paths(
         ref = np.asarray(reference, dtype=np.float64)
         ref = ref[None] if ref.ndim == 2 else ref
         for r in ref:
-            ax.plot(r[:, 0], r[:, 1], ls="--", lw=1.0, color=_REFERENCE_COLOR, zorder=1)
+            ax.plot(r[:, 0], r[:, 1], ls="--", lw=1.0, color=REFERENCE_COLOR, zorder=1)
     for n, p in enumerate(paths):
-        c = color or (_PATH_COLOR if len(paths) == 1 else f"C{n % 10}")
+        c = color or (PATH_COLOR if len(paths) == 1 else f"C{n % 10}")
         label = None if labels is None else labels[n]
         ax.plot(p[:, 0], p[:, 1], lw=1.4, color=c, label=label, zorder=2)
         if mark_start:
-            ax.plot(p[0, 0], p[0, 1], "o", ms=4, color=_START_COLOR, zorder=3)
+            ax.plot(p[0, 0], p[0, 1], "o", ms=4, color=START_COLOR, zorder=3)
             if len(p) > 1:
                 ax.annotate(
                     "",
                     xy=p[max(1, len(p) // 12)],
                     xytext=p[0],
-                    arrowprops={
-                        "arrowstyle": "-|>",
-                        "color": _START_COLOR,
-                        "lw": 1.2,
-                        "mutation_scale": 12,
-                    },
+                    arrowprops=dict(START_ARROW),
                     zorder=3,
                 )
     h = float(half_width)
@@ -138,8 +135,7 @@ def draw_canvas_paths(
     ax.set_xlim(-1.05 * h, 1.05 * h)
     ax.set_ylim(-1.05 * h, 1.05 * h)
     ax.set_aspect("equal")
-    if grid:
-        ax.grid(True, lw=0.3, alpha=0.5)
+    ax.grid(True, lw=0.3, alpha=0.5)
     if axis_labels:
         ax.set_xlabel("x (canvas units)")
         ax.set_ylabel("y (canvas units)")
@@ -148,24 +144,6 @@ def draw_canvas_paths(
     if labels is not None:
         ax.legend(fontsize=6, loc="upper right")
     return ax
-
-
-def sparse_canvas_ticks(ax, half_width: float, label_x: bool, label_y: bool) -> None:
-    """Grid lines at -h/2, 0 and h/2 of a canvas panel (h = half_width) drawn as one line,
-    and tick labels there only on the axes asked for (no ticks on the others).
-
-    For figures of many panels that share one canvas square (Fig. 8): matplotlib builds
-    each tick as four artists, so 90 panels with its default ~5 ticks per axis spend more
-    time on ticks than on the paths; this keeps the look at a fraction of the cost.
-    """
-    h = float(half_width)
-    ticks = np.array([-h / 2, 0.0, h / 2])
-    along = np.tile([-1.05 * h, 1.05 * h, np.nan], 3)  # three segments, NaN-separated
-    across = np.repeat(ticks, 3)
-    x, y = np.concatenate([along, across]), np.concatenate([across, along])
-    ax.plot(x, y, color="0.69", lw=0.3, alpha=0.5, zorder=0)
-    ax.set_xticks(ticks if label_x else [])
-    ax.set_yticks(ticks if label_y else [])
 
 
 def canvas_grid_figure(

@@ -1,37 +1,62 @@
-"""The cheap canvas ticks of many-panel figures (plots.sparse_canvas_ticks, Fig. 8)."""
+"""Fig. 8's rows (figures.fig8_traversals): each code one axes, its canvases side by side."""
 
 import numpy as np
 
 from dvae_jax import figures, plots
 
 
-def test_sparse_ticks_draw_the_grid_at_half_widths_and_label_only_the_asked_axes():
-    fig, axes = plots.new_figure(1, 2, margins=(0.5, 0.1, 0.5, 0.1))
-    plots.sparse_canvas_ticks(axes[0, 0], 100.0, label_x=True, label_y=False)
-    plots.sparse_canvas_ticks(axes[0, 1], 100.0, label_x=False, label_y=False)
-    np.testing.assert_array_equal(axes[0, 0].get_xticks(), [-50.0, 0.0, 50.0])
-    assert len(axes[0, 0].get_yticks()) == 0 and len(axes[0, 1].get_xticks()) == 0
-    (grid,) = axes[0, 1].get_lines()
-    x, y = grid.get_xdata(), grid.get_ydata()
-    segments = {  # (x0, x1, y0, y1) of each NaN-separated segment
-        (x[i], x[i + 1], y[i], y[i + 1]) for i in range(0, len(x), 3)
-    }
-    lines = {(-105.0, 105.0, c, c) for c in (-50.0, 0.0, 50.0)}  # horizontal
-    lines |= {(c, c, -105.0, 105.0) for c in (-50.0, 0.0, 50.0)}  # vertical
-    assert segments == lines
-
-
-def test_fig8_puts_ticks_on_the_outer_panels_only(monkeypatch):
+def _drawn_fig8(monkeypatch, paths, kl, reference, h=100.0):
     drawn = []
     monkeypatch.setattr(plots, "save_figure", lambda fig, path, dpi=120: drawn.append(fig))
+    steps = paths.shape[1]
+    figures.fig8_traversals(paths, np.linspace(-2, 2, steps), kl, 0.01, reference, h, "-")
+    return drawn[0]
+
+
+def test_fig8_draws_each_code_as_one_row_of_shifted_canvases(monkeypatch):
+    rng = np.random.default_rng(0)
+    num_codes, steps, t, h = 3, 4, 8, 100.0
+    paths = rng.uniform(-60, 60, size=(num_codes, steps, t, 2))
+    reference = rng.uniform(-60, 60, size=(t, 2))
+    kl = np.array([1.0, 0.5, 0.0])  # the last code inactive
+    fig = _drawn_fig8(monkeypatch, paths, kl, reference, h)
+    axes = fig.axes
+    assert len(axes) == num_codes
+    shift = figures._PITCH * h * np.arange(steps)  # panel s sits s pitches along x
+    for l, ax in enumerate(axes):
+        (line,) = [ln for ln in ax.get_lines() if ln.get_linewidth() == 1.4]
+        x = np.asarray(line.get_xdata()).reshape(steps, t + 1)
+        y = np.asarray(line.get_ydata()).reshape(steps, t + 1)
+        np.testing.assert_allclose(x[:, :t], paths[l, :, :, 0] + shift[:, None])
+        np.testing.assert_allclose(y[:, :t], paths[l, :, :, 1])
+        assert np.isnan(x[:, t]).all()  # a break between panels
+        (ref,) = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+        rx = np.asarray(ref.get_xdata()).reshape(steps, t + 1)[:, :t]
+        np.testing.assert_allclose(rx, reference[:, 0] + shift[:, None])
+        starts = [ln for ln in ax.get_lines() if ln.get_marker() == "o"]
+        if kl[l] >= 0.01:  # an active code: every panel's start marked, with an arrow
+            np.testing.assert_allclose(starts[0].get_xdata(), paths[l, :, 0, 0] + shift)
+            assert len(ax.texts) - (steps if l == 0 else 0) == steps
+        else:  # an inactive code: grey, no starts
+            assert not starts and line.get_color() == "0.6"
+        lo, hi = ax.get_xlim()
+        assert lo == -1.05 * h and hi == shift[-1] + 1.05 * h
+
+
+def test_fig8_labels_x_on_the_bottom_row_and_titles_the_top_row(monkeypatch):
     num_codes, steps, t = 3, 4, 8
     paths = np.zeros((num_codes, steps, t, 2)) + np.linspace(-20, 20, t)[:, None]
-    kl = np.array([1.0, 0.5, 0.0])  # the last code inactive
-    figures.fig8_traversals(paths, np.linspace(-2, 2, steps), kl, 0.01, paths[0, 0], 100.0, "-")
-    axes = np.asarray(drawn[0].axes).reshape(num_codes, steps)
-    bottom_row, first_column = np.zeros((2, num_codes, steps), bool)
-    bottom_row[-1], first_column[:, 0] = True, True
-    np.testing.assert_array_equal([[len(a.get_xticks()) > 0 for a in r] for r in axes], bottom_row)
-    np.testing.assert_array_equal(
-        [[len(a.get_yticks()) > 0 for a in r] for r in axes], first_column
-    )
+    fig = _drawn_fig8(monkeypatch, paths, np.array([1.0, 0.5, 0.0]), paths[0, 0])
+    axes = fig.axes
+    ticks = [-50.0, 0.0, 50.0]
+    for l, ax in enumerate(axes):
+        np.testing.assert_array_equal(ax.get_yticks(), ticks)
+        if l == num_codes - 1:
+            shift = figures._PITCH * 100.0 * np.arange(steps)
+            np.testing.assert_allclose(ax.get_xticks(), (shift[:, None] + ticks).ravel())
+            labels = [lab.get_text() for lab in ax.get_xticklabels()]
+            assert labels == ["\N{MINUS SIGN}50", "0", "50"] * steps  # as the y axis writes them
+        else:
+            assert len(ax.get_xticks()) == 0
+    titles = [tx.get_text() for tx in axes[0].texts if tx.get_text().startswith("z = ")]
+    assert titles == [f"z = {v:+.2g}" for v in np.linspace(-2, 2, steps)]
