@@ -149,9 +149,9 @@ def factor_values(classes, data_cfg):
     return _factor_values(jnp.asarray(classes), _as_grid(data_cfg))
 
 
-# One program per input shape: called eagerly (figures, report labels), the five table
-# lookups and the stack compiled one by one took 0.3-0.5 s per shape on a 2-core CPU's
-# first run, against ~0.07 s jitted.
+# One program per input shape. Called eagerly (the figures' positions and labels), the
+# five table lookups and the stack compiled one by one took 0.3-0.5 s per shape on a
+# 2-core CPU's first run, against ~0.07 s jitted.
 @functools.partial(jax.jit, static_argnums=1)
 def _factor_values(classes, grid: TaskGrid):
     tables = grid.value_tables()

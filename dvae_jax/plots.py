@@ -53,7 +53,7 @@ def new_figure(
     every label, seconds for a grid of ~100 panels); or (left, right, bottom, top) in
     inches around the grid of panels, drawn several times faster. spacing: (wspace,
     hspace) between panels, as fractions of a panel (with margins only): the default
-    sets them close together, for grids whose inner panels have no tick labels (Fig. 8).
+    sets them close together, for grids whose inner panels have no tick labels.
     """
     size = ((panel_width or panel_inches) * cols, panel_inches * rows)
     if margins is None:
