@@ -256,8 +256,9 @@ def fig8_traversals(
             if paths.shape[2] > 1:
                 tips = row[:, max(1, paths.shape[2] // 12)]
                 for start, tip in zip(row[:, 0], tips, strict=True):
-                    arrow = dict(plots.START_ARROW)
-                    ax.annotate("", xy=tip, xytext=start, arrowprops=arrow, zorder=3)
+                    if np.isfinite(start).all() and np.isfinite(tip).all():
+                        arrow = dict(plots.START_ARROW)
+                        ax.annotate("", xy=tip, xytext=start, arrowprops=arrow, zorder=3)
         ax.set_xlim(*span)
         ax.set_ylim(-1.05 * h, 1.05 * h)
         ax.set_aspect("equal")

@@ -122,7 +122,8 @@ def draw_canvas_paths(
         ax.plot(p[:, 0], p[:, 1], lw=1.4, color=c, label=label, zorder=2)
         if mark_start:
             ax.plot(p[0, 0], p[0, 1], "o", ms=4, color=START_COLOR, zorder=3)
-            if len(p) > 1:
+            # matplotlib cannot draw an arrow from or to NaN (a non-finite decoding)
+            if len(p) > 1 and np.isfinite(p[[0, max(1, len(p) // 12)]]).all():
                 ax.annotate(
                     "",
                     xy=p[max(1, len(p) // 12)],

@@ -1,4 +1,7 @@
-"""Fig. 8's rows (figures.fig8_traversals): each code one axes, its canvases side by side."""
+"""Canvas figures: Fig. 8's rows (each code one axes, its canvases side by side), and a
+non-finite decoding drawn without its start arrow."""
+
+import os
 
 import numpy as np
 
@@ -60,3 +63,20 @@ def test_fig8_labels_x_on_the_bottom_row_and_titles_the_top_row(monkeypatch):
             assert len(ax.get_xticks()) == 0
     titles = [tx.get_text() for tx in axes[0].texts if tx.get_text().startswith("z = ")]
     assert titles == [f"z = {v:+.2g}" for v in np.linspace(-2, 2, steps)]
+
+
+def test_canvas_figures_draw_a_non_finite_decoding_without_its_start_arrow(tmp_path):
+    # A diverged decoder's NaN start point: matplotlib cannot draw an arrow from NaN
+    # (StopIteration inside savefig), so that panel gets no arrow and the file is written.
+    rng = np.random.default_rng(0)
+    paths = rng.normal(size=(2, 3, 6, 2)) * 30
+    paths[0, 1, 0] = np.nan
+    kl = np.ones(2)
+    fig8 = figures.fig8_traversals(
+        paths, np.linspace(-1, 1, 3), kl, 0.01, paths[1, 0], 100.0, str(tmp_path / "f8.png")
+    )
+    fig, axes = plots.new_figure(1, 1, margins=(0.5, 0.1, 0.5, 0.1))
+    plots.draw_canvas_paths(axes[0, 0], paths[0, 1], reference=paths[1, 0])
+    assert not axes[0, 0].texts  # no arrow from the NaN start
+    fig7 = plots.save_figure(fig, str(tmp_path / "f7.png"))
+    assert os.path.getsize(fig8) > 0 and os.path.getsize(fig7) > 0
