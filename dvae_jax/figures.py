@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from absl import logging
+from matplotlib.patches import Rectangle
 
 from dvae_jax import data, decoding, factor_grid, log, model_grid, plots
 
@@ -220,8 +221,9 @@ def fig8_traversals(
     ``reference_label`` names the reference task (e.g. its factor values).
 
     One axes per code: its S canvases side by side, panel s shifted by s * ``_PITCH`` * h
-    along x (h = half_width), each row's paths, references, starts and grid one line
-    apiece. Drawn as L x S axes it was ~5x slower (most of it axes and ticks).
+    along x (h = half_width), each panel's path and reference clipped to the panel's box,
+    the row's canvas squares and grid one line each. Drawn as L x S axes it took ~3x as
+    long (most of it axes and ticks).
     """
     paths = np.asarray(paths, np.float64)
     num_codes, steps = paths.shape[:2]
@@ -241,24 +243,30 @@ def fig8_traversals(
     offset = np.stack([shifts, np.zeros(steps)], -1)[:, None, :]  # [S, 1, 2]
     square = np.array([[-h, -h], [h, -h], [h, h], [-h, h], [-h, -h]])
     squares = _one_line(square + offset)
-    refs = _one_line(np.asarray(reference, np.float64) + offset)
+    refs = np.asarray(reference, np.float64) + offset  # [S, T, 2]
     grid_x, grid_y = _panel_grid(shifts, h, ticks)
+    lead = max(1, paths.shape[2] // 12)  # the start arrow points along waypoints 0 -> lead
     for l in range(num_codes):
         ax, active = axes[l, 0], kl[l] >= inactive_kl
         row = paths[l] + offset  # [S, T, 2], each panel in its place
         ax.plot(grid_x, grid_y, color="0.69", lw=0.3, alpha=0.5, zorder=0)
         ax.plot(*squares.T, color="0.3", lw=0.8, zorder=0)
-        ax.plot(*refs.T, ls="--", lw=1.0, color=plots.REFERENCE_COLOR, zorder=1)
         colour = plots.PATH_COLOR if active else "0.6"
-        ax.plot(*_one_line(row).T, lw=1.4, color=colour, zorder=2)
-        if active:  # each path's start and an arrow along its first segment
-            ax.plot(row[:, 0, 0], row[:, 0, 1], "o", ms=4, color=plots.START_COLOR, zorder=3)
-            if paths.shape[2] > 1:
-                tips = row[:, max(1, paths.shape[2] // 12)]
-                for start, tip in zip(row[:, 0], tips, strict=True):
-                    if np.isfinite(start).all() and np.isfinite(tip).all():
-                        arrow = dict(plots.START_ARROW)
-                        ax.annotate("", xy=tip, xytext=start, arrowprops=arrow, zorder=3)
+        start = {"marker": "o", "markevery": [0], "ms": 4, "mfc": plots.START_COLOR}
+        for s, x0 in enumerate(shifts):
+            # Clipped to its own panel's box, as an axes of its own would: a path that
+            # leaves the canvas must not show in the gap or the next panel.
+            box = Rectangle((x0 - 1.05 * h, -1.05 * h), 2.1 * h, 2.1 * h, transform=ax.transData)
+            (ref,) = ax.plot(*refs[s].T, ls="--", lw=1.0, color=plots.REFERENCE_COLOR, zorder=1)
+            marks = dict(start, mec=plots.START_COLOR) if active else {}
+            (line,) = ax.plot(*row[s].T, lw=1.4, color=colour, zorder=2, **marks)
+            ref.set_clip_path(box)
+            line.set_clip_path(box)
+            ends = row[s, [0, lead]]
+            inside = (np.abs(ends - [x0, 0.0]) <= 1.05 * h).all()  # False for NaN too
+            if active and paths.shape[2] > 1 and inside:
+                arrow = dict(plots.START_ARROW)
+                ax.annotate("", xy=ends[1], xytext=ends[0], arrowprops=arrow, zorder=3)
         ax.set_xlim(*span)
         ax.set_ylim(-1.05 * h, 1.05 * h)
         ax.set_aspect("equal")

@@ -16,10 +16,11 @@ def _drawn_fig8(monkeypatch, paths, kl, reference, h=100.0):
     return drawn[0]
 
 
-def test_fig8_draws_each_code_as_one_row_of_shifted_canvases(monkeypatch):
+def test_fig8_draws_each_code_as_one_row_of_shifted_clipped_canvases(monkeypatch):
     rng = np.random.default_rng(0)
     num_codes, steps, t, h = 3, 4, 8, 100.0
     paths = rng.uniform(-60, 60, size=(num_codes, steps, t, 2))
+    paths[0, 1] += [250.0, 0.0]  # far right of its canvas: inside panel 2's place if unclipped
     reference = rng.uniform(-60, 60, size=(t, 2))
     kl = np.array([1.0, 0.5, 0.0])  # the last code inactive
     fig = _drawn_fig8(monkeypatch, paths, kl, reference, h)
@@ -27,21 +28,28 @@ def test_fig8_draws_each_code_as_one_row_of_shifted_canvases(monkeypatch):
     assert len(axes) == num_codes
     shift = figures._PITCH * h * np.arange(steps)  # panel s sits s pitches along x
     for l, ax in enumerate(axes):
-        (line,) = [ln for ln in ax.get_lines() if ln.get_linewidth() == 1.4]
-        x = np.asarray(line.get_xdata()).reshape(steps, t + 1)
-        y = np.asarray(line.get_ydata()).reshape(steps, t + 1)
-        np.testing.assert_allclose(x[:, :t], paths[l, :, :, 0] + shift[:, None])
-        np.testing.assert_allclose(y[:, :t], paths[l, :, :, 1])
-        assert np.isnan(x[:, t]).all()  # a break between panels
-        (ref,) = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
-        rx = np.asarray(ref.get_xdata()).reshape(steps, t + 1)[:, :t]
-        np.testing.assert_allclose(rx, reference[:, 0] + shift[:, None])
-        starts = [ln for ln in ax.get_lines() if ln.get_marker() == "o"]
-        if kl[l] >= 0.01:  # an active code: every panel's start marked, with an arrow
-            np.testing.assert_allclose(starts[0].get_xdata(), paths[l, :, 0, 0] + shift)
-            assert len(ax.texts) - (steps if l == 0 else 0) == steps
-        else:  # an inactive code: grey, no starts
-            assert not starts and line.get_color() == "0.6"
+        lines = [ln for ln in ax.get_lines() if ln.get_linewidth() == 1.4]
+        refs = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+        assert len(lines) == len(refs) == steps
+        for s in range(steps):
+            np.testing.assert_allclose(lines[s].get_xdata(), paths[l, s, :, 0] + shift[s])
+            np.testing.assert_allclose(lines[s].get_ydata(), paths[l, s, :, 1])
+            np.testing.assert_allclose(refs[s].get_xdata(), reference[:, 0] + shift[s])
+            for line in (lines[s], refs[s]):  # clipped to panel s's own box, data units
+                clip = (
+                    line.get_clip_box().get_points()
+                )  # display units (a Rectangle clips as a box)
+                box = ax.transData.inverted().transform(clip)
+                lo, hi = box.min(axis=0), box.max(axis=0)
+                np.testing.assert_allclose(lo, [shift[s] - 1.05 * h, -1.05 * h], atol=1e-6)
+                np.testing.assert_allclose(hi, [shift[s] + 1.05 * h, 1.05 * h], atol=1e-6)
+        arrows = len(ax.texts) - (steps if l == 0 else 0)  # the top row's z titles
+        if kl[l] >= 0.01:  # active: each start marked, an arrow where it stays in its panel
+            assert all(list(ln.get_markevery()) == [0] for ln in lines)
+            assert arrows == (steps - 1 if l == 0 else steps)
+        else:  # inactive: grey, no starts
+            assert arrows == 0 and all(ln.get_marker() in ("None", None, "") for ln in lines)
+            assert all(ln.get_color() == "0.6" for ln in lines)
         lo, hi = ax.get_xlim()
         assert lo == -1.05 * h and hi == shift[-1] + 1.05 * h
 
