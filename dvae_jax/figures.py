@@ -32,8 +32,11 @@ from matplotlib.patches import Rectangle
 
 from dvae_jax import data, decoding, factor_grid, log, model_grid, plots
 
-# Fig. 8: panel centres 2.4 half-widths apart along a code's row (0.4 h between canvases).
+# Fig. 8: panel centres 2.4 half-widths apart along a code's row (0.4 h between canvases);
+# an active code's paths mark their first point.
 _PITCH = 2.4
+_START_MARK = {"marker": "o", "markevery": [0], "ms": 4, "mfc": plots.START_COLOR,
+               "mec": plots.START_COLOR}  # fmt: skip
 
 
 def _seed_note(models) -> str:
@@ -252,13 +255,12 @@ def fig8_traversals(
         ax.plot(grid_x, grid_y, color="0.69", lw=0.3, alpha=0.5, zorder=0)
         ax.plot(*squares.T, color="0.3", lw=0.8, zorder=0)
         colour = plots.PATH_COLOR if active else "0.6"
-        start = {"marker": "o", "markevery": [0], "ms": 4, "mfc": plots.START_COLOR}
         for s, x0 in enumerate(shifts):
             # Clipped to its own panel's box, as an axes of its own would: a path that
             # leaves the canvas must not show in the gap or the next panel.
             box = Rectangle((x0 - 1.05 * h, -1.05 * h), 2.1 * h, 2.1 * h, transform=ax.transData)
             (ref,) = ax.plot(*refs[s].T, ls="--", lw=1.0, color=plots.REFERENCE_COLOR, zorder=1)
-            marks = dict(start, mec=plots.START_COLOR) if active else {}
+            marks = _START_MARK if active else {}
             (line,) = ax.plot(*row[s].T, lw=1.4, color=colour, zorder=2, **marks)
             ref.set_clip_path(box)
             line.set_clip_path(box)
@@ -311,9 +313,7 @@ def _panel_grid(shifts, h, ticks):
         for t in ticks:
             segments.append([(x0 - 1.05 * h, t), (x0 + 1.05 * h, t)])  # horizontal
             segments.append([(x0 + t, -1.05 * h), (x0 + t, 1.05 * h)])  # vertical
-    lines = np.full((len(segments), 3, 2), np.nan)
-    lines[:, :2] = np.asarray(segments)
-    return lines.reshape(-1, 2).T
+    return _one_line(segments).T
 
 
 def fig9_xy(commanded, samples, mean, accuracy, repeatability, labels, path, title="") -> str:
